@@ -1,0 +1,9 @@
+"""CLI commands of the ops area."""
+
+from __future__ import annotations
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Register this area's commands on *app*."""
