@@ -59,3 +59,29 @@ def cypher(name: str) -> str:
 def schema(name: str, suffix: str) -> str:
     """Return the text of ``schemas/<name><suffix>``."""
     return load("schemas", name, suffix)
+
+
+_SECTION = re.compile(r"^--\s*name:\s*([A-Za-z0-9_]+)\s*$", re.MULTILINE)
+
+
+@cache
+def statements(kind: str, name: str, suffix: str) -> dict[str, str]:
+    """Split a resource file into named statements.
+
+    A file may hold several statements, each introduced by a ``-- name: NAME`` line (the
+    convention of aiosql/yesql), so related statements live together.
+    """
+    text = load(kind, name, suffix)
+    parts = _SECTION.split(text)
+    found = {parts[i]: parts[i + 1].strip().rstrip(";") for i in range(1, len(parts) - 1, 2)}
+    if not found:
+        raise TreadmapError(f"resource {kind}/{name}{suffix} has no '-- name:' sections")
+    return found
+
+
+def statement(file: str, name: str) -> str:
+    """Return statement *name* of ``jobs/<file>.sql``."""
+    found = statements("jobs", file, ".sql")
+    if name not in found:
+        raise TreadmapError(f"jobs/{file}.sql has no statement {name!r} (has: {sorted(found)})")
+    return found[name]

@@ -1,0 +1,5 @@
+"""``python -m treadmap`` runs the command line."""
+
+from treadmap.cli import main
+
+main()

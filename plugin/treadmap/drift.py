@@ -1,0 +1,839 @@
+"""Drift between epochs: what changed in the building, and which changes persisted.
+
+The paper builds one environment model from a fixed window of sightings and leaves the dynamic
+case to future work (Harle & Hopper 2003, §1 and §7: "ways in which the algorithms can be extended
+to cope with the dynamic case"). treadmap recomputes the model for every epoch (a sliding window
+of daily vote tables, §4) and this module compares two epochs' :class:`~treadmap.model.Topology`:
+
+* **Spaces** are matched by polygon overlap. Two regions are *linked* when the overlap covers at
+  least ``min_overlap`` of the smaller one; the connected components of that bipartite
+  relation are one-to-one matches (no event), a lone previous region (``space_vanished``), a lone
+  current region (``space_appeared``), several previous regions inside one current region
+  (``spaces_merged``) or one previous region covering several current ones (``space_split``).
+  Tangled components (many-to-many) are resolved by a maximum-IoU assignment.
+* **Doorways** are matched by midpoint distance among candidates whose connected spaces map onto
+  each other; the unmatched ones are ``doorway_closed`` / ``doorway_opened`` unless the change is
+  already explained by a space event (a doorway between two spaces that merged, or of a space that
+  vanished, is listed in that event's ``detail`` instead, so one physical change raises one event).
+* **Objects** (paper §5, Fig. 12) are paired by centroid distance (same kind, similar size);
+  pairs further apart than ``move_tolerance`` are ``object_moved``; the rest ``object_appeared`` /
+  ``object_removed``.
+* **Reachability** between *labelled* spaces (operator semantics, paper §5) on the region
+  adjacency graph via doorways (networkx): ``reachability_changed`` ("Kitchen is no longer
+  reachable from Room 12").
+
+:class:`Hysteresis` then decides which events are *alerted*: every epoch is compared with a
+*baseline* epoch (the last state everything was confirmed against) and an event is alerted once it
+has been seen in ``persist_epochs`` consecutive epochs; an event that disappears before that was
+noise and is forgotten. The baseline advances to the current epoch once no unconfirmed difference
+is left. The state is persisted in the DuckDB state (``schemas/drift.sql``).
+
+Everything here is pure except :func:`load_hysteresis`, :func:`save_hysteresis` and
+:func:`store_changes` (DuckDB) and :func:`record_changes_in_graph` (Neo4j). No event ever carries
+a person identifier: subjects are spaces, doorways and objects only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import networkx as nx
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from shapely.strtree import STRtree
+
+from treadmap.model import Doorway, Region, SpaceObject, Topology
+
+EventType = Literal[
+    "space_appeared",
+    "space_vanished",
+    "spaces_merged",
+    "space_split",
+    "doorway_opened",
+    "doorway_closed",
+    "object_appeared",
+    "object_moved",
+    "object_removed",
+    "reachability_changed",
+]
+
+#: All event types, in the order events are reported.
+EVENT_TYPES: tuple[str, ...] = (
+    "space_vanished",
+    "space_appeared",
+    "spaces_merged",
+    "space_split",
+    "doorway_closed",
+    "doorway_opened",
+    "object_removed",
+    "object_appeared",
+    "object_moved",
+    "reachability_changed",
+)
+
+SubjectKind = Literal["space", "doorway", "object"]
+
+
+@dataclass(frozen=True, slots=True)
+class Subject:
+    """A space, doorway or object an event is about.
+
+    Attributes
+    ----------
+    id : str
+        The element's id in ``epoch``.
+    kind : {"space", "doorway", "object"}
+    label : str or None
+        The operator's label (spaces) or the object kind (objects).
+    epoch : str
+        The epoch the id belongs to (the previous or the current one).
+    """
+
+    id: str
+    kind: SubjectKind
+    label: str | None
+    epoch: str
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the JSON form ``{"id", "kind", "label", "epoch"}``."""
+        return {"id": self.id, "kind": self.kind, "label": self.label, "epoch": self.epoch}
+
+    @staticmethod
+    def from_json(obj: Mapping[str, Any]) -> Subject:
+        """Inverse of :meth:`to_json`."""
+        return Subject(str(obj["id"]), obj["kind"], obj.get("label"), str(obj["epoch"]))
+
+
+@dataclass(frozen=True, slots=True)
+class ChangeEvent:
+    """One difference between two epochs.
+
+    Attributes
+    ----------
+    type : EventType
+    epoch : str
+        The current (newer) epoch.
+    previous_epoch : str
+        The epoch compared against.
+    subjects : tuple of Subject
+        The spaces, doorways and objects involved (previous-epoch ones first).
+    position : (x, y) or None
+        Where it happened, in metres.
+    detail : mapping
+        Type-specific facts; always holds ``message``, a sentence for people.
+    """
+
+    type: str
+    epoch: str
+    previous_epoch: str
+    subjects: tuple[Subject, ...]
+    position: tuple[float, float] | None
+    detail: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def message(self) -> str:
+        """A one-line description for people."""
+        return str(self.detail.get("message", self.type))
+
+    def subjects_in(self, epoch: str) -> tuple[str, ...]:
+        """Return the sorted ids of the subjects that belong to *epoch*."""
+        return tuple(sorted(s.id for s in self.subjects if s.epoch == epoch))
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the alert object: exactly ``type``, ``epoch``, ``previousEpoch``, ``subjects``,
+        ``position`` and ``detail``."""
+        return {
+            "type": self.type,
+            "epoch": self.epoch,
+            "previousEpoch": self.previous_epoch,
+            "subjects": [s.to_json() for s in self.subjects],
+            "position": None if self.position is None else [self.position[0], self.position[1]],
+            "detail": _jsonable(dict(self.detail)),
+        }
+
+    @staticmethod
+    def from_json(obj: Mapping[str, Any]) -> ChangeEvent:
+        """Inverse of :meth:`to_json`."""
+        pos = obj.get("position")
+        return ChangeEvent(
+            type=str(obj["type"]),
+            epoch=str(obj["epoch"]),
+            previous_epoch=str(obj["previousEpoch"]),
+            subjects=tuple(Subject.from_json(s) for s in obj.get("subjects", [])),
+            position=None if pos is None else (float(pos[0]), float(pos[1])),
+            detail=dict(obj.get("detail") or {}),
+        )
+
+    def same_change(self, other: ChangeEvent, *, tolerance: float) -> bool:
+        """Whether *other* describes the same change (against the same previous epoch).
+
+        The type and the previous-epoch subjects must be equal; subjects of the current epoch may
+        have new ids in a later epoch, so those are compared by position (within *tolerance*
+        metres) instead.
+        """
+        if self.type != other.type or self.previous_epoch != other.previous_epoch:
+            return False
+        if self.subjects_in(self.previous_epoch) != other.subjects_in(other.previous_epoch):
+            return False
+        if self.type == "reachability_changed":
+            return (self.detail.get("from"), self.detail.get("to"), self.detail.get("reachable")) \
+                == (other.detail.get("from"), other.detail.get("to"), other.detail.get("reachable"))
+        if self.position is None or other.position is None:
+            return self.position is other.position
+        return math.dist(self.position, other.position) <= tolerance
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float):
+        return round(value, 6)
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# Matching
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class SpaceMatch:
+    """How the regions of two epochs correspond.
+
+    Attributes
+    ----------
+    forward : dict
+        Previous region id → the current region ids it became (empty: vanished).
+    backward : dict
+        Current region id → the previous region ids it came from (empty: appeared).
+    groups : list of (list, list)
+        The matched components: (previous ids, current ids).
+    """
+
+    forward: dict[str, list[str]]
+    backward: dict[str, list[str]]
+    groups: list[tuple[list[str], list[str]]]
+
+
+def match_regions(
+    prev: Sequence[Region], curr: Sequence[Region], *, min_overlap: float
+) -> SpaceMatch:
+    """Match regions of two epochs by overlap share.
+
+    Parameters
+    ----------
+    prev, curr : sequences of Region
+    min_overlap : float
+        A pair is linked when ``area(p ∩ c) / min(area(p), area(c)) >= min_overlap``.
+
+    Returns
+    -------
+    SpaceMatch
+        Components of the linked-pair graph; many-to-many components are reduced to a
+        maximum-IoU one-to-one assignment (leftovers appear/vanish).
+    """
+    g = nx.Graph()
+    g.add_nodes_from(("p", r.id) for r in prev)
+    g.add_nodes_from(("c", r.id) for r in curr)
+    ious: dict[tuple[str, str], float] = {}
+    if prev and curr:
+        tree = STRtree([r.polygon for r in curr])
+        for p in prev:
+            if p.polygon.is_empty:
+                continue
+            for j in tree.query(p.polygon):
+                c = curr[int(j)]
+                inter = p.polygon.intersection(c.polygon).area
+                if inter <= 0.0:
+                    continue
+                small = min(p.polygon.area, c.polygon.area)
+                if small > 0.0 and inter / small >= min_overlap:
+                    g.add_edge(("p", p.id), ("c", c.id))
+                    union = p.polygon.area + c.polygon.area - inter
+                    ious[(p.id, c.id)] = inter / union if union > 0 else 0.0
+    forward: dict[str, list[str]] = {r.id: [] for r in prev}
+    backward: dict[str, list[str]] = {r.id: [] for r in curr}
+    groups: list[tuple[list[str], list[str]]] = []
+
+    def link(ps: list[str], cs: list[str]) -> None:
+        for p_id in ps:
+            forward[p_id] = sorted(set(forward[p_id]) | set(cs))
+        for c_id in cs:
+            backward[c_id] = sorted(set(backward[c_id]) | set(ps))
+        groups.append((sorted(ps), sorted(cs)))
+
+    for comp in sorted(nx.connected_components(g), key=lambda s: sorted(s)):
+        ps = sorted(n[1] for n in comp if n[0] == "p")
+        cs = sorted(n[1] for n in comp if n[0] == "c")
+        if len(ps) <= 1 or len(cs) <= 1:
+            link(ps, cs)
+            continue
+        cost = np.array([[-ious.get((p_id, c_id), 0.0) for c_id in cs] for p_id in ps])
+        rows, cols = linear_sum_assignment(cost)
+        used_p: set[str] = set()
+        used_c: set[str] = set()
+        for i, j in zip(rows, cols, strict=True):
+            if cost[i, j] < 0.0:
+                link([ps[i]], [cs[j]])
+                used_p.add(ps[i])
+                used_c.add(cs[j])
+        for p_id in ps:
+            if p_id not in used_p:
+                link([p_id], [])
+        for c_id in cs:
+            if c_id not in used_c:
+                link([], [c_id])
+    groups.sort()
+    return SpaceMatch(forward, backward, groups)
+
+
+def region_graph(topology: Topology) -> nx.Graph:
+    """The region adjacency graph: regions as nodes, an edge per pair joined by a doorway."""
+    g = nx.Graph()
+    g.add_nodes_from(r.id for r in topology.regions)
+    for d in topology.doorways:
+        a, b = d.connects
+        if a in g and b in g and a != b:
+            g.add_edge(a, b)
+    return g
+
+
+def _centre(geom: Any) -> tuple[float, float]:
+    """A point inside (or, failing that, the centroid of) *geom*."""
+    if geom.is_empty:
+        return (math.nan, math.nan)
+    p = geom.representative_point() if not geom.centroid.within(geom) else geom.centroid
+    return (round(float(p.x), 6), round(float(p.y), 6))
+
+
+def _space(r: Region, epoch: str) -> Subject:
+    return Subject(r.id, "space", r.label, epoch)
+
+
+def _door(d: Doorway, epoch: str) -> Subject:
+    return Subject(d.id, "doorway", None, epoch)
+
+
+def _obj(o: SpaceObject, epoch: str) -> Subject:
+    return Subject(o.id, "object", o.kind, epoch)
+
+
+def _name(r: Region) -> str:
+    return r.label if r.label else r.id
+
+
+def _epoch_of(topology: Topology, given: str | None, default: str) -> str:
+    if given is not None:
+        return given
+    for key in ("epoch", "epoch_id", "id"):
+        v = topology.meta.get(key)
+        if v is not None:
+            return str(v)
+    return default
+
+
+def diff_epochs(
+    prev: Topology,
+    curr: Topology,
+    *,
+    min_overlap: float = 0.5,
+    labelled_reach: bool = True,
+    door_distance: float = 1.0,
+    move_tolerance: float = 0.5,
+    max_move: float = 15.0,
+    prev_epoch: str | None = None,
+    curr_epoch: str | None = None,
+) -> list[ChangeEvent]:
+    """Compare two epochs' topologies and list what changed.
+
+    Parameters
+    ----------
+    prev, curr : Topology
+        The earlier and the later epoch. Their ids are taken from ``meta["epoch"]`` unless
+        *prev_epoch* / *curr_epoch* are given.
+    min_overlap : float
+        Region link threshold (see :func:`match_regions`); ``[drift] min_overlap``.
+    labelled_reach : bool
+        Report ``reachability_changed`` between labelled spaces.
+    door_distance : float
+        Largest midpoint distance (m) at which two doorways are the same doorway.
+    move_tolerance : float
+        Objects whose centroids moved less than this (m) are unchanged (estimation jitter).
+    max_move : float
+        Objects further apart than this (m) are never paired (a removal and an appearance).
+
+    Returns
+    -------
+    list of ChangeEvent
+        Sorted by type (see :data:`EVENT_TYPES`), then by subjects; deterministic.
+    """
+    pe = _epoch_of(prev, prev_epoch, "previous")
+    ce = _epoch_of(curr, curr_epoch, "current")
+    match = match_regions(prev.regions, curr.regions, min_overlap=min_overlap)
+    preg = {r.id: r for r in prev.regions}
+    creg = {r.id: r for r in curr.regions}
+    events: list[ChangeEvent] = []
+
+    vanished = {p for p, cs in match.forward.items() if not cs}
+    appeared = {c for c, ps in match.backward.items() if not ps}
+    merged_groups = [(ps, cs) for ps, cs in match.groups if len(ps) > 1 and len(cs) == 1]
+    split_groups = [(ps, cs) for ps, cs in match.groups if len(ps) == 1 and len(cs) > 1]
+
+    def doors_of(topo: Topology, ids: Iterable[str]) -> list[Doorway]:
+        s = set(ids)
+        return sorted((d for d in topo.doorways if s & set(d.connects)), key=lambda d: d.id)
+
+    # ---- doorways: match by mapped spaces and midpoint distance --------------------------
+    explained_prev: set[str] = set()
+    explained_curr: set[str] = set()
+    inner_prev: dict[tuple[str, ...], list[str]] = {}
+    inner_curr: dict[tuple[str, ...], list[str]] = {}
+    for d in prev.doorways:
+        a, b = d.connects
+        if a in vanished or b in vanished:
+            explained_prev.add(d.id)
+        for ps, _cs in merged_groups:
+            if a in ps and b in ps:
+                explained_prev.add(d.id)
+                inner_prev.setdefault(tuple(ps), []).append(d.id)
+    for d in curr.doorways:
+        a, b = d.connects
+        if a in appeared or b in appeared:
+            explained_curr.add(d.id)
+        for ps, cs in split_groups:
+            if a in cs and b in cs:
+                explained_curr.add(d.id)
+                inner_curr.setdefault(tuple(ps), []).append(d.id)
+
+    cand_p = [d for d in prev.doorways if d.id not in explained_prev]
+    cand_c = [d for d in curr.doorways if d.id not in explained_curr]
+    big = 1e9
+    matched_p: set[str] = set()
+    matched_c: set[str] = set()
+    if cand_p and cand_c:
+        cost = np.full((len(cand_p), len(cand_c)), big)
+        for i, dp in enumerate(cand_p):
+            img = [set(match.forward.get(s, [])) for s in dp.connects]
+            for j, dc in enumerate(cand_c):
+                a, b = dc.connects
+                ok = (a in img[0] and b in img[1]) or (a in img[1] and b in img[0])
+                if not ok:
+                    continue
+                dist = math.dist(dp.midpoint, dc.midpoint)
+                if dist <= door_distance:
+                    cost[i, j] = dist
+        rows, cols = linear_sum_assignment(cost)
+        for i, j in zip(rows, cols, strict=True):
+            if cost[i, j] < big:
+                matched_p.add(cand_p[i].id)
+                matched_c.add(cand_c[j].id)
+
+    # ---- space events -----------------------------------------------------------------------
+    for p_id in sorted(vanished):
+        r = preg[p_id]
+        events.append(ChangeEvent(
+            "space_vanished", ce, pe, (_space(r, pe),), _centre(r.polygon),
+            {"message": f"{_name(r)} is no longer seen",
+             "areaM2": r.area_m2, "kind": r.kind,
+             "doorways": [d.id for d in doors_of(prev, [p_id])]},
+        ))
+    for c_id in sorted(appeared):
+        r = creg[c_id]
+        events.append(ChangeEvent(
+            "space_appeared", ce, pe, (_space(r, ce),), _centre(r.polygon),
+            {"message": f"a new {r.kind if r.kind != 'unknown' else 'space'} "
+                        f"of {r.area_m2:.1f} m² appeared",
+             "areaM2": r.area_m2, "kind": r.kind,
+             "doorways": [d.id for d in doors_of(curr, [c_id])]},
+        ))
+    for ps, cs in merged_groups:
+        c = creg[cs[0]]
+        names = ", ".join(_name(preg[p]) for p in ps)
+        events.append(ChangeEvent(
+            "spaces_merged", ce, pe,
+            tuple(_space(preg[p], pe) for p in ps) + (_space(c, ce),), _centre(c.polygon),
+            {"message": f"{names} merged into one space",
+             "from": list(ps), "into": c.id, "areaM2": c.area_m2,
+             "doorways": sorted(inner_prev.get(tuple(ps), []))},
+        ))
+    for ps, cs in split_groups:
+        p = preg[ps[0]]
+        events.append(ChangeEvent(
+            "space_split", ce, pe,
+            (_space(p, pe),) + tuple(_space(creg[c], ce) for c in cs), _centre(p.polygon),
+            {"message": f"{_name(p)} split into {len(cs)} spaces",
+             "from": p.id, "into": list(cs), "areasM2": [creg[c].area_m2 for c in cs],
+             "doorways": sorted(inner_curr.get(tuple(ps), []))},
+        ))
+
+    # ---- doorway events -------------------------------------------------------------------
+    def door_names(topo_regions: Mapping[str, Region], d: Doorway) -> str:
+        names = [_name(topo_regions[s]) if s in topo_regions else s for s in d.connects]
+        return f"{names[0]} and {names[1]}"
+
+    for d in sorted(cand_p, key=lambda d: d.id):
+        if d.id in matched_p:
+            continue
+        events.append(ChangeEvent(
+            "doorway_closed", ce, pe,
+            (_door(d, pe),) + tuple(_space(preg[s], pe) for s in d.connects if s in preg),
+            d.midpoint,
+            {"message": f"the doorway between {door_names(preg, d)} is no longer used",
+             "widthM": d.width_m, "connects": list(d.connects)},
+        ))
+    for d in sorted(cand_c, key=lambda d: d.id):
+        if d.id in matched_c:
+            continue
+        events.append(ChangeEvent(
+            "doorway_opened", ce, pe,
+            (_door(d, ce),) + tuple(_space(creg[s], ce) for s in d.connects if s in creg),
+            d.midpoint,
+            {"message": f"a new doorway between {door_names(creg, d)} is in use",
+             "widthM": d.width_m, "connects": list(d.connects)},
+        ))
+
+    # ---- objects --------------------------------------------------------------------------
+    events.extend(_object_events(
+        prev, curr, match, vanished=vanished, appeared=appeared, pe=pe, ce=ce,
+        move_tolerance=move_tolerance, max_move=max_move,
+    ))
+
+    # ---- reachability between labelled spaces -------------------------------------------
+    if labelled_reach:
+        events.extend(_reach_events(prev, curr, match, pe=pe, ce=ce))
+
+    order = {t: i for i, t in enumerate(EVENT_TYPES)}
+    events.sort(key=lambda e: (order[e.type], [s.id for s in e.subjects], e.position or ()))
+    return events
+
+
+def _object_events(
+    prev: Topology,
+    curr: Topology,
+    match: SpaceMatch,
+    *,
+    vanished: set[str],
+    appeared: set[str],
+    pe: str,
+    ce: str,
+    move_tolerance: float,
+    max_move: float,
+) -> list[ChangeEvent]:
+    out: list[ChangeEvent] = []
+    po = [o for o in prev.objects if o.region not in vanished]
+    co = [o for o in curr.objects if o.region not in appeared]
+    big = 1e9
+    pairs: list[tuple[SpaceObject, SpaceObject, float]] = []
+    paired_p: set[str] = set()
+    paired_c: set[str] = set()
+    if po and co:
+        cost = np.full((len(po), len(co)), big)
+        for i, a in enumerate(po):
+            ca = _centre(a.polygon)
+            img = set(match.forward.get(a.region, [])) if a.region is not None else None
+            for j, b in enumerate(co):
+                if a.kind != b.kind:
+                    continue
+                if img is not None and b.region is not None and b.region not in img:
+                    continue
+                aa, ab = a.polygon.area, b.polygon.area
+                if min(aa, ab) <= 0 or min(aa, ab) / max(aa, ab) < 0.5:
+                    continue
+                dist = math.dist(ca, _centre(b.polygon))
+                if dist <= max_move:
+                    cost[i, j] = dist
+        rows, cols = linear_sum_assignment(cost)
+        for i, j in zip(rows, cols, strict=True):
+            if cost[i, j] < big:
+                pairs.append((po[i], co[j], float(cost[i, j])))
+                paired_p.add(po[i].id)
+                paired_c.add(co[j].id)
+    for a in sorted(po, key=lambda o: o.id):
+        if a.id not in paired_p:
+            out.append(ChangeEvent(
+                "object_removed", ce, pe, (_obj(a, pe),), _centre(a.polygon),
+                {"message": f"the {a.kind} at {_fmt(_centre(a.polygon))} is gone",
+                 "kind": a.kind, "sizeM": list(a.size_m), "region": a.region},
+            ))
+    for b in sorted(co, key=lambda o: o.id):
+        if b.id not in paired_c:
+            out.append(ChangeEvent(
+                "object_appeared", ce, pe, (_obj(b, ce),), _centre(b.polygon),
+                {"message": f"a {b.kind} appeared at {_fmt(_centre(b.polygon))}",
+                 "kind": b.kind, "sizeM": list(b.size_m), "region": b.region},
+            ))
+    for a, b, dist in sorted(pairs, key=lambda t: t[0].id):
+        if dist > move_tolerance:
+            out.append(ChangeEvent(
+                "object_moved", ce, pe, (_obj(a, pe), _obj(b, ce)), _centre(b.polygon),
+                {"message": f"the {a.kind} moved {dist:.1f} m from {_fmt(_centre(a.polygon))} "
+                            f"to {_fmt(_centre(b.polygon))}",
+                 "kind": a.kind, "from": list(_centre(a.polygon)),
+                 "to": list(_centre(b.polygon)), "distanceM": dist},
+            ))
+    return out
+
+
+def _fmt(p: tuple[float, float]) -> str:
+    return f"({p[0]:.1f}, {p[1]:.1f})"
+
+
+def _reach_events(
+    prev: Topology, curr: Topology, match: SpaceMatch, *, pe: str, ce: str
+) -> list[ChangeEvent]:
+    """``reachability_changed`` for every pair of labelled spaces whose reachability changed.
+
+    A space is labelled when its region carries a label in the previous epoch; in the current
+    epoch the label is the region's own or, failing that, inherited through the region match.
+    """
+    preg = {r.id: r for r in prev.regions}
+    creg = {r.id: r for r in curr.regions}
+    labels_prev: dict[str, str] = {}
+    for r in prev.regions:
+        if r.label:
+            labels_prev.setdefault(r.label, r.id)
+    labels_curr: dict[str, str] = {}
+    for r in curr.regions:
+        if r.label:
+            labels_curr.setdefault(r.label, r.id)
+    for label, p_id in labels_prev.items():
+        if label not in labels_curr and len(match.forward.get(p_id, [])) == 1:
+            labels_curr[label] = match.forward[p_id][0]
+    common = sorted(set(labels_prev) & set(labels_curr))
+    if len(common) < 2:
+        return []
+    gp, gc = region_graph(prev), region_graph(curr)
+    out: list[ChangeEvent] = []
+    for i, a in enumerate(common):
+        for b in common[i + 1:]:
+            was = nx.has_path(gp, labels_prev[a], labels_prev[b])
+            now = nx.has_path(gc, labels_curr[a], labels_curr[b])
+            if was == now:
+                continue
+            ra, rb = creg[labels_curr[a]], creg[labels_curr[b]]
+            msg = (f"{b} is now reachable from {a}" if now
+                   else f"{b} is no longer reachable from {a}")
+            out.append(ChangeEvent(
+                "reachability_changed", ce, pe,
+                (_space(preg[labels_prev[a]], pe), _space(preg[labels_prev[b]], pe),
+                 _space(ra, ce), _space(rb, ce)),
+                _centre(rb.polygon),
+                {"message": msg, "from": a, "to": b, "reachable": now, "wasReachable": was},
+            ))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Hysteresis
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class Pending:
+    """A difference from the baseline seen in ``count`` consecutive epochs."""
+
+    event: ChangeEvent
+    first_epoch: str
+    count: int
+    alerted: bool = False
+
+
+@dataclass(slots=True)
+class Hysteresis:
+    """Which differences persisted long enough to be alerted.
+
+    Every new epoch is diffed against :attr:`baseline` (use :meth:`observe`); a difference seen
+    in ``persist_epochs`` consecutive epochs is alerted once. A difference that vanishes before
+    was noise and is dropped without an alert. When every remaining difference has been alerted
+    the baseline moves to the current epoch, so the next change is measured from there.
+
+    Examples
+    --------
+    >>> h = Hysteresis(persist_epochs=2)
+    >>> h.observe([], epoch="e1")        # the first epoch becomes the baseline
+    []
+    >>> h.baseline
+    'e1'
+    """
+
+    persist_epochs: int
+    baseline: str | None = None
+    last_epoch: str | None = None
+    pending: list[Pending] = field(default_factory=list)
+    tolerance: float = 1.0
+
+    def observe(self, events: Sequence[ChangeEvent], *, epoch: str) -> list[ChangeEvent]:
+        """Record the differences of *epoch* from the baseline; return those to alert now.
+
+        Parameters
+        ----------
+        events : sequence of ChangeEvent
+            ``diff_epochs(baseline, epoch)`` (ignored when there is no baseline yet).
+        epoch : str
+            The epoch the events belong to. Observing the same epoch twice changes nothing.
+
+        Returns
+        -------
+        list of ChangeEvent
+            Newly confirmed events, with ``detail.firstSeenEpoch`` and
+            ``detail.persistedEpochs`` added.
+        """
+        if self.baseline is None:
+            self.baseline = epoch
+            self.last_epoch = epoch
+            self.pending = []
+            return []
+        if epoch in (self.last_epoch, self.baseline):
+            return []
+        new: list[Pending] = []
+        for e in events:
+            if e.previous_epoch != self.baseline:
+                raise ValueError(
+                    f"event of {e.previous_epoch!r} observed against baseline {self.baseline!r}")
+            old = next((p for p in self.pending
+                        if p.event.same_change(e, tolerance=self.tolerance)), None)
+            if old is None:
+                new.append(Pending(e, epoch, 1, False))
+            else:
+                new.append(Pending(e, old.first_epoch, old.count + 1, old.alerted))
+        out: list[ChangeEvent] = []
+        need = max(1, self.persist_epochs)
+        for p in new:
+            if not p.alerted and p.count >= need:
+                p.alerted = True
+                detail = dict(p.event.detail)
+                detail["firstSeenEpoch"] = p.first_epoch
+                detail["persistedEpochs"] = p.count
+                out.append(replace(p.event, detail=detail))
+        self.last_epoch = epoch
+        if all(p.alerted for p in new):
+            self.baseline = epoch
+            self.pending = []
+        else:
+            self.pending = new
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Persistence (DuckDB state) and the graph
+# --------------------------------------------------------------------------------------------
+
+
+def ensure_tables(con: Any) -> None:
+    """Create the drift tables (``schemas/drift.sql``) in DuckDB connection *con*."""
+    from treadmap.resources import schema
+
+    con.execute(schema("drift", ".sql"))
+
+
+def load_hysteresis(con: Any, *, persist_epochs: int) -> Hysteresis:
+    """Load the hysteresis state from the DuckDB state (empty when never saved)."""
+    from treadmap.resources import sql
+
+    ensure_tables(con)
+    row = con.execute(sql("drift_state_get")).fetchone()
+    h = Hysteresis(persist_epochs=persist_epochs)
+    if row is None:
+        return h
+    h.baseline, h.last_epoch = row[0], row[1]
+    for event_json, first, count, alerted in con.execute(sql("drift_pending_get")).fetchall():
+        h.pending.append(Pending(ChangeEvent.from_json(json.loads(event_json)), first,
+                                 int(count), bool(alerted)))
+    return h
+
+
+def save_hysteresis(con: Any, h: Hysteresis) -> None:
+    """Replace the stored hysteresis state by *h* (one transaction)."""
+    from treadmap.resources import sql
+
+    ensure_tables(con)
+    con.execute("BEGIN TRANSACTION")
+    try:
+        con.execute(sql("drift_state_clear"))
+        con.execute(sql("drift_state_put"), [h.baseline, h.last_epoch])
+        for i, p in enumerate(h.pending):
+            con.execute(sql("drift_pending_put"),
+                        [i, json.dumps(p.event.to_json(), sort_keys=True), p.first_epoch,
+                         p.count, p.alerted])
+        con.execute("COMMIT")
+    except BaseException:
+        con.execute("ROLLBACK")
+        raise
+
+
+def change_id(event: ChangeEvent) -> str:
+    """A stable id of an alerted event: a hash of its JSON form."""
+    import hashlib
+
+    blob = json.dumps(event.to_json(), sort_keys=True).encode()
+    return "chg-" + hashlib.sha256(blob).hexdigest()[:16]
+
+
+def store_changes(con: Any, events: Sequence[ChangeEvent]) -> None:
+    """Append alerted events to the ``changes`` table (idempotent by :func:`change_id`)."""
+    from treadmap.resources import sql
+
+    ensure_tables(con)
+    for e in events:
+        con.execute(sql("drift_changes_put"),
+                    [change_id(e), e.type, e.epoch, e.previous_epoch,
+                     json.dumps(e.to_json(), sort_keys=True)])
+
+
+def stored_changes(con: Any, *, epoch: str | None = None) -> list[ChangeEvent]:
+    """Return stored events (all, or those of *epoch*), oldest first."""
+    from treadmap.resources import sql
+
+    ensure_tables(con)
+    rows = con.execute(sql("drift_changes_get"), [epoch, epoch]).fetchall()
+    return [ChangeEvent.from_json(json.loads(r[0])) for r in rows]
+
+
+def change_rows(events: Sequence[ChangeEvent]) -> list[dict[str, Any]]:
+    """Parameters of ``queries/changes_record.cypher``: one map per event."""
+    rows = []
+    for e in events:
+        j = e.to_json()
+        rows.append({
+            "id": change_id(e),
+            "type": e.type,
+            "epoch": e.epoch,
+            "previousEpoch": e.previous_epoch,
+            "message": e.message,
+            "subjects": json.dumps(j["subjects"], sort_keys=True),
+            "x": None if e.position is None else e.position[0],
+            "y": None if e.position is None else e.position[1],
+            "detail": json.dumps(j["detail"], sort_keys=True),
+        })
+    return rows
+
+
+def record_changes_in_graph(session: Any, events: Sequence[ChangeEvent]) -> int:
+    """Write events as ``(:Change)`` nodes linked to both epochs (``queries/changes_record``).
+
+    Parameters
+    ----------
+    session : neo4j.Session
+        A session of the world client (``treadmap.world``); the query is idempotent (MERGE by
+        change id), so a retry after a failure writes nothing twice.
+
+    Returns
+    -------
+    int
+        Number of events written.
+    """
+    from treadmap.resources import cypher
+
+    if not events:
+        return 0
+    rows = change_rows(events)
+    session.execute_write(lambda tx: tx.run(cypher("changes_record"), rows=rows).consume())
+    return len(rows)

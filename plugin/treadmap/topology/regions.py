@@ -1,0 +1,231 @@
+"""Regions from critical lines, and the decision which lines are doorways (paper §5, Fig. 11).
+
+Cutting free space along every critical line gives the paper's candidate partitions. The paper
+stops there; we go on and decide which cuts are doorways, merging the regions joined by the others:
+
+* **Bottleneck.** A doorway is an opening clearly narrower than the spaces on both sides: its
+  clearance is at most ``1/door_ratio`` of the largest clearance of each region it joins (a room
+  or corridor is wider than its doors; a gentle narrowing of a corridor or a gap between
+  furniture is not a door).
+* **Movement** (when present). Flow concentrated through the opening (most traffic of the smaller
+  side passes through it) supports a door; a side where people dwell (sit) is a room, a side they
+  cross without stopping is a corridor.
+* **Size.** Regions smaller than ``min_room_area`` are not rooms: they join the neighbour they share
+  the widest cut with.
+
+Every region gets a polygon in metres, area, kind (room | corridor) and a stable id derived from
+its most interior point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+from scipy import ndimage as ndi
+from shapely.geometry import MultiPolygon, Polygon
+
+from treadmap.topology.critical import CriticalPoint, line_pixels
+from treadmap.topology.skeleton import Skeleton
+from treadmap.topology.space import Space
+
+_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+
+
+@dataclass(slots=True)
+class Cut:
+    """A critical line after labelling: the two candidate regions it separates."""
+
+    point: CriticalPoint
+    a: int
+    b: int
+    flow: float = 0.0
+    door: bool = False
+    confidence: float = 0.0
+
+
+@dataclass(slots=True)
+class Partition:
+    """Candidate regions (Fig. 11) and the merged rooms.
+
+    ``candidates`` labels the cut raster (0 = obstacle); ``rooms`` labels the final regions;
+    ``cuts`` are all critical lines that separate two candidates; ``doors`` the accepted ones
+    (indices into ``cuts``).
+    """
+
+    candidates: npt.NDArray[np.int32]
+    rooms: npt.NDArray[np.int32]
+    cuts: list[Cut]
+    doors: list[int] = field(default_factory=list)
+
+
+def cut_regions(space: Space, points: list[CriticalPoint]) -> tuple[npt.NDArray[np.int32], list[Cut]]:
+    """Cut free space along the critical lines and label the pieces (4-connected, Fig. 11).
+
+    Line pixels are then given to the adjacent piece holding their nearest free pixel. Returns the
+    labels and, for every line that separates two different pieces, a :class:`Cut`.
+    """
+    free = space.free
+    shape = free.shape
+    cut = free.copy()
+    lines = []
+    for c in points:
+        rr, cc = line_pixels(c, shape)
+        lines.append((rr, cc))
+        cut[rr, cc] = False
+    lab, _ = ndi.label(cut, structure=_FOUR)
+    cuts: list[Cut] = []
+    for c, (rr, cc) in zip(points, lines, strict=True):
+        # labels on the two sides of the line, sampled along its normal through p
+        dj = c.q2[0] - c.q1[0]
+        di = c.q2[1] - c.q1[1]
+        n = np.hypot(dj, di)
+        if n == 0:
+            continue
+        nj, ni = -di / n, dj / n  # normal to the line
+        sides = []
+        for sgn in (1.0, -1.0):
+            found = 0
+            for step in range(1, 6):
+                jj = int(round(c.p[0] + sgn * nj * step))
+                ii = int(round(c.p[1] + sgn * ni * step))
+                if 0 <= jj < shape[0] and 0 <= ii < shape[1] and lab[jj, ii] > 0:
+                    found = int(lab[jj, ii])
+                    break
+            sides.append(found)
+        if sides[0] and sides[1] and sides[0] != sides[1]:
+            cuts.append(Cut(point=c, a=min(sides), b=max(sides)))
+    # hand line pixels (free but unlabelled) to the nearest labelled pixel
+    hole = free & (lab == 0)
+    if hole.any() and (lab > 0).any():
+        _, idx = ndi.distance_transform_edt(lab == 0, return_indices=True)
+        lab = np.where(hole, lab[idx[0], idx[1]], lab)
+    return lab.astype(np.int32), cuts
+
+
+class _Union:
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def find(self, a: int) -> int:
+        while self.parent[a] != a:
+            self.parent[a] = self.parent[self.parent[a]]
+            a = self.parent[a]
+        return a
+
+    def union(self, a: int, b: int) -> int:
+        ra, rb = self.find(a), self.find(b)
+        if ra == rb:
+            return ra
+        lo, hi = min(ra, rb), max(ra, rb)
+        self.parent[hi] = lo
+        return lo
+
+
+def decide(
+    space: Space, skel: Skeleton, labels: npt.NDArray[np.int32], cuts: list[Cut], *,
+    door_ratio: float, min_room_area: float,
+) -> Partition:
+    """Decide which cuts are doorways and merge the regions the others join.
+
+    Pure: works on region statistics only (area, largest clearance, dwell) and cut properties
+    (clearance, flow). See the module docstring for the rules.
+    """
+    n = int(labels.max()) + 1
+    px_area = space.res * space.res
+    area = np.bincount(labels.ravel(), minlength=n).astype(np.float64) * px_area
+    maxc = np.zeros(n)
+    np.maximum.at(maxc, labels.ravel(), skel.clearance.ravel())
+    uf = _Union(n)
+    r_area = area.copy()
+    r_maxc = maxc.copy()
+
+    def merge(a: int, b: int) -> None:
+        ra, rb = uf.find(a), uf.find(b)
+        if ra == rb:
+            return
+        r = uf.union(ra, rb)
+        r_area[r] = area_sum = r_area[ra] + r_area[rb]
+        r_maxc[r] = max(r_maxc[ra], r_maxc[rb])
+        del area_sum
+
+    def doorness(c: Cut) -> float:
+        """> 1 when the opening is narrower than both sides by more than door_ratio."""
+        ra, rb = uf.find(c.a), uf.find(c.b)
+        side = min(r_maxc[ra], r_maxc[rb])
+        return float(side / (door_ratio * max(c.point.clearance, space.res)))
+
+    # 1) merge across cuts that are no bottleneck, least door-like first, re-evaluating as merged
+    #    regions grow (a merged region's largest clearance only grows)
+    changed = True
+    while changed:
+        changed = False
+        live = [c for c in cuts if uf.find(c.a) != uf.find(c.b)]
+        live.sort(key=lambda c: (doorness(c), c.point.p))
+        for c in live:
+            if uf.find(c.a) == uf.find(c.b):
+                continue
+            if doorness(c) < 1.0:
+                merge(c.a, c.b)
+                changed = True
+                break
+    # 2) regions too small to be rooms join the neighbour across their widest cut
+    changed = True
+    while changed:
+        changed = False
+        roots = sorted({uf.find(k) for k in range(1, n)}, key=lambda r: (r_area[r], r))
+        for r in roots:
+            if r_area[r] >= min_room_area:
+                continue
+            best: Cut | None = None
+            for c in cuts:
+                ra, rb = uf.find(c.a), uf.find(c.b)
+                if ra == rb or r not in (ra, rb):
+                    continue
+                if best is None or (c.point.width, -c.point.p[0]) > (best.point.width,
+                                                                      -best.point.p[0]):
+                    best = c
+            if best is not None:
+                merge(best.a, best.b)
+                changed = True
+                break
+    roots_of = np.array([uf.find(k) for k in range(n)], dtype=np.int32)
+    rooms = roots_of[labels]
+    rooms[labels == 0] = 0
+    doors: list[int] = []
+    for k, c in enumerate(cuts):
+        if uf.find(c.a) != uf.find(c.b):
+            c.door = True
+            c.confidence = float(min(1.0, max(0.0, doorness(c) - 0.5)))
+            doors.append(k)
+    return Partition(candidates=labels, rooms=rooms.astype(np.int32), cuts=cuts, doors=doors)
+
+
+def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPolygon:
+    """Polygon (metres) of a pixel mask: the union of its row runs, exact on pixel edges."""
+    m = np.pad(mask, ((0, 0), (1, 1)), constant_values=False).astype(np.int8)
+    d = np.diff(m, axis=1)
+    sj, si = np.nonzero(d == 1)
+    ej, ei = np.nonzero(d == -1)
+    order_s = np.lexsort((si, sj))
+    order_e = np.lexsort((ei, ej))
+    sj, si = sj[order_s], si[order_s]
+    ej, ei = ej[order_e], ei[order_e]
+    x0 = space.x0 + si * space.res
+    x1 = space.x0 + ei * space.res
+    y0 = space.y0 + sj * space.res
+    y1 = y0 + space.res
+    boxes = shapely.box(x0, y0, x1, y1)
+    geom = shapely.union_all(boxes)
+    geom = shapely.simplify(geom, 0.0)
+    if isinstance(geom, Polygon | MultiPolygon):
+        return geom
+    polys = [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon)]
+    return MultiPolygon(polys)
+
+
+def stable_id(prefix: str, x: float, y: float) -> str:
+    """A deterministic id from a metric position rounded to half a metre."""
+    return f"{prefix}{int(round(x * 2)):+05d}{int(round(y * 2)):+05d}"

@@ -1,0 +1,70 @@
+"""The raster every topology stage works on: free space plus optional movement layers.
+
+Arrays are indexed ``[j, i]`` with ``i`` along x and ``j`` along y, **row 0 at the bottom**, so
+pixel ``(j, i)`` has its centre at ``(x0 + (i + 0.5)·res, y0 + (j + 0.5)·res)`` in the floor's
+metric frame (paper §5 works on the cell grid of the Linkage Diagram; map mode on an occupancy
+image — both become a :class:`Space`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+BoolArray = npt.NDArray[np.bool_]
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(slots=True)
+class Space:
+    """Free space on a metric raster, with what the movement tells about it.
+
+    Attributes
+    ----------
+    free : bool array ``[ny, nx]``
+        True where people can be (linked space, or free pixels of a map).
+    res : float
+        Metres per pixel.
+    x0, y0 : float
+        Metric position of the raster's lower-left corner.
+    flow : float array or None
+        Link votes crossing each pixel (movement mode): how much traffic passes there.
+    dwell : float array or None
+        Sightings per pixel (movement mode): where people stay.
+    z : float array or None
+        Mean tag height per pixel (NaN where unknown): low where people sit (Fig. 12).
+    observed : bool array or None
+        Pixels people were seen in or passed through (movement mode); None in map mode.
+    """
+
+    free: BoolArray
+    res: float
+    x0: float = 0.0
+    y0: float = 0.0
+    flow: FloatArray | None = None
+    dwell: FloatArray | None = None
+    z: FloatArray | None = None
+    observed: BoolArray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)`` of the raster."""
+        return (int(self.free.shape[0]), int(self.free.shape[1]))
+
+    def to_xy(
+        self, j: npt.ArrayLike, i: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """Metric centres of pixels ``(j, i)`` (fractional indices allowed)."""
+        jj = np.asarray(j, dtype=np.float64)
+        ii = np.asarray(i, dtype=np.float64)
+        return self.x0 + (ii + 0.5) * self.res, self.y0 + (jj + 0.5) * self.res
+
+    def to_ji(self, x: float, y: float) -> tuple[int, int]:
+        """Pixel ``(j, i)`` holding the metric point ``(x, y)`` (may fall outside)."""
+        return int(np.floor((y - self.y0) / self.res)), int(np.floor((x - self.x0) / self.res))
+
+    def inside(self, j: int, i: int) -> bool:
+        """Whether pixel ``(j, i)`` lies on the raster."""
+        return 0 <= j < self.free.shape[0] and 0 <= i < self.free.shape[1]
