@@ -18,7 +18,7 @@ CREATE TABLE IF NOT EXISTS changes (
     id              VARCHAR PRIMARY KEY,  -- treadmap.drift.change_id
     type            VARCHAR NOT NULL,
     epoch           VARCHAR NOT NULL,
-    previous_epoch  VARCHAR NOT NULL,
+    previous_epoch  VARCHAR,              -- NULL for operational alerts
     event           VARCHAR NOT NULL,     -- the alert object as JSON
     recorded_at     TIMESTAMPTZ NOT NULL DEFAULT current_timestamp
 );

@@ -74,6 +74,7 @@ class Neo4jSettings:
     password: str = ""
     database: str = "neo4j"
     bind: str = "127.0.0.1"
+    port: int = 0
     auth: bool = False
     heap: str = "512m"
     pagecache: str = "256m"

@@ -117,8 +117,9 @@ class ChangeEvent:
     type : EventType
     epoch : str
         The current (newer) epoch.
-    previous_epoch : str
-        The epoch compared against.
+    previous_epoch : str or None
+        The epoch compared against (``None`` for operational alerts such as
+        ``graph_unavailable``, which compare nothing).
     subjects : tuple of Subject
         The spaces, doorways and objects involved (previous-epoch ones first).
     position : (x, y) or None
@@ -129,7 +130,7 @@ class ChangeEvent:
 
     type: str
     epoch: str
-    previous_epoch: str
+    previous_epoch: str | None
     subjects: tuple[Subject, ...]
     position: tuple[float, float] | None
     detail: Mapping[str, Any] = field(default_factory=dict)
@@ -139,7 +140,7 @@ class ChangeEvent:
         """A one-line description for people."""
         return str(self.detail.get("message", self.type))
 
-    def subjects_in(self, epoch: str) -> tuple[str, ...]:
+    def subjects_in(self, epoch: str | None) -> tuple[str, ...]:
         """Return the sorted ids of the subjects that belong to *epoch*."""
         return tuple(sorted(s.id for s in self.subjects if s.epoch == epoch))
 
@@ -162,7 +163,7 @@ class ChangeEvent:
         return ChangeEvent(
             type=str(obj["type"]),
             epoch=str(obj["epoch"]),
-            previous_epoch=str(obj["previousEpoch"]),
+            previous_epoch=None if obj.get("previousEpoch") is None else str(obj["previousEpoch"]),
             subjects=tuple(Subject.from_json(s) for s in obj.get("subjects", [])),
             position=None if pos is None else (float(pos[0]), float(pos[1])),
             detail=dict(obj.get("detail") or {}),
@@ -736,15 +737,15 @@ def ensure_tables(con: Any) -> None:
 
 def load_hysteresis(con: Any, *, persist_epochs: int) -> Hysteresis:
     """Load the hysteresis state from the DuckDB state (empty when never saved)."""
-    from treadmap.resources import sql
+    from treadmap.resources import statement
 
     ensure_tables(con)
-    row = con.execute(sql("drift_state_get")).fetchone()
+    row = con.execute(statement("drift", "state_get")).fetchone()
     h = Hysteresis(persist_epochs=persist_epochs)
     if row is None:
         return h
     h.baseline, h.last_epoch = row[0], row[1]
-    for event_json, first, count, alerted in con.execute(sql("drift_pending_get")).fetchall():
+    for event_json, first, count, alerted in con.execute(statement("drift", "pending_get")).fetchall():
         h.pending.append(Pending(ChangeEvent.from_json(json.loads(event_json)), first,
                                  int(count), bool(alerted)))
     return h
@@ -752,15 +753,16 @@ def load_hysteresis(con: Any, *, persist_epochs: int) -> Hysteresis:
 
 def save_hysteresis(con: Any, h: Hysteresis) -> None:
     """Replace the stored hysteresis state by *h* (one transaction)."""
-    from treadmap.resources import sql
+    from treadmap.resources import statement
 
     ensure_tables(con)
     con.execute("BEGIN TRANSACTION")
     try:
-        con.execute(sql("drift_state_clear"))
-        con.execute(sql("drift_state_put"), [h.baseline, h.last_epoch])
+        con.execute(statement("drift", "state_clear"))
+        con.execute(statement("drift", "pending_clear"))
+        con.execute(statement("drift", "state_put"), [h.baseline, h.last_epoch])
         for i, p in enumerate(h.pending):
-            con.execute(sql("drift_pending_put"),
+            con.execute(statement("drift", "pending_put"),
                         [i, json.dumps(p.event.to_json(), sort_keys=True), p.first_epoch,
                          p.count, p.alerted])
         con.execute("COMMIT")
@@ -779,21 +781,21 @@ def change_id(event: ChangeEvent) -> str:
 
 def store_changes(con: Any, events: Sequence[ChangeEvent]) -> None:
     """Append alerted events to the ``changes`` table (idempotent by :func:`change_id`)."""
-    from treadmap.resources import sql
+    from treadmap.resources import statement
 
     ensure_tables(con)
     for e in events:
-        con.execute(sql("drift_changes_put"),
+        con.execute(statement("drift", "changes_put"),
                     [change_id(e), e.type, e.epoch, e.previous_epoch,
                      json.dumps(e.to_json(), sort_keys=True)])
 
 
 def stored_changes(con: Any, *, epoch: str | None = None) -> list[ChangeEvent]:
     """Return stored events (all, or those of *epoch*), oldest first."""
-    from treadmap.resources import sql
+    from treadmap.resources import statement
 
     ensure_tables(con)
-    rows = con.execute(sql("drift_changes_get"), [epoch, epoch]).fetchall()
+    rows = con.execute(statement("drift", "changes_get"), [epoch, epoch]).fetchall()
     return [ChangeEvent.from_json(json.loads(r[0])) for r in rows]
 
 

@@ -429,14 +429,18 @@ def _outlier_kernel(
             last = i
             continue
         # Too fast from the last good sighting. It is an outlier (a reflection) when the track
-        # comes back: a later sighting of the same person is reachable from the last good one.
+        # comes back: the next decisive sighting is reachable from the last good one but not
+        # from this one.
         returns = False
         for j in range(i + 1, min(n, i + 1 + lookahead)):
             if pid[j] != pid[last]:
                 break
-            dj = np.hypot(x[j] - x[last], y[j] - y[last])
-            if dj <= vmax * (t[j] - t[last]):
+            from_last = np.hypot(x[j] - x[last], y[j] - y[last]) <= vmax * (t[j] - t[last])
+            from_here = np.hypot(x[j] - x[i], y[j] - y[i]) <= vmax * (t[j] - t[i])
+            if from_last and not from_here:
                 returns = True
+                break
+            if from_here and not from_last:
                 break
         if returns:
             bad[i] = True
@@ -448,9 +452,10 @@ def _outlier_kernel(
 def speed_outliers(table: pa.Table, *, max_speed: float, lookahead: int = 8) -> npt.NDArray[np.bool_]:
     """Flag sightings that imply a physically impossible jump (speed above *max_speed*).
 
-    A sighting too far from the previous good one is an outlier when one of the next
-    *lookahead* sightings of the same person is again consistent with that good one — the
-    signature of a reflection a few metres off; otherwise the track has genuinely moved on.
+    A sighting too far from the previous good one is an outlier when the first of the next
+    *lookahead* sightings that tells them apart is consistent with that good one and not with
+    it — the signature of a reflection a few metres off; otherwise the track has genuinely
+    moved on (e.g. out of a dead spot) and the sighting is kept.
     *table* must be sorted by (person, t).
     """
     if table.num_rows == 0:

@@ -310,13 +310,18 @@ def _person_bit_bytes(data: npt.NDArray[np.uint8], lo: int, hi: int) -> int:
 
 
 @numba.njit(cache=True, inline="always")
-def _same_bytes(data: npt.NDArray[np.uint8], a0: int, a1: int, b0: int, b1: int) -> bool:
-    if a1 - a0 != b1 - b0:
-        return False
-    for k in range(a1 - a0):
-        if data[a0 + k] != data[b0 + k]:
-            return False
-    return True
+def _cmp_bytes(data: npt.NDArray[np.uint8], a0: int, a1: int, b0: int, b1: int) -> int:
+    """Byte-wise comparison of two strings of *data*: -1, 0 or 1 (DuckDB's VARCHAR order)."""
+    la = a1 - a0
+    lb = b1 - b0
+    for k in range(min(la, lb)):
+        ca = data[a0 + k]
+        cb = data[b0 + k]
+        if ca != cb:
+            return -1 if ca < cb else 1
+    if la == lb:
+        return 0
+    return -1 if la < lb else 1
 
 
 def person_bit(person: str) -> int:
@@ -335,9 +340,10 @@ def person_bit(person: str) -> int:
 # The fused kernel.
 # --------------------------------------------------------------------------------------------
 
-# carry_i: 0 active, 1 person id (run counter), 2 anchor t, 3 prev t, 4 person bit
+# carry_i: 0 active, 1 person id (run counter), 2 anchor t, 3 prev t, 4 person bit, 5 last raw t
 # carry_f: 0 anchor x, 1 anchor y, 2 prev x, 3 prev y, 4 anchor u, 5 anchor v
-# stats:   0 sightings kept, 1 links, 2 segments, 3 speed outliers dropped, 4 edge votes, 5 persons
+# stats:   0 sightings, 1 links, 2 segments, 3 (unused), 4 edge votes, 5 persons,
+#          6 (1 + row of the first order violation in the last batch, 0 if sorted)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -351,7 +357,6 @@ def _kernel(
     z: npt.NDArray[np.float64],
     lt_us: int,
     ll: float,
-    max_speed: float,
     ox: float,
     oy: float,
     cell: float,
@@ -368,6 +373,7 @@ def _kernel(
     at = carry_i[2]
     pt = carry_i[3]
     pbit = carry_i[4]
+    rawt = carry_i[5]
     ax = carry_f[0]
     ay = carry_f[1]
     px = carry_f[2]
@@ -376,13 +382,20 @@ def _kernel(
     av = carry_f[5]
     nlinks_out = 0
     cap_links = links_out.shape[0]
-    speed_on = max_speed > 0.0
     for i in range(n):
+        ti = t[i]
         if i == 0:
             new_person = first_new or active == 0
         else:
-            new_person = not _same_bytes(data, offs[i - 1], offs[i], offs[i], offs[i + 1])
-        ti = t[i]
+            c = _cmp_bytes(data, offs[i - 1], offs[i], offs[i], offs[i + 1])
+            if c > 0:
+                stats[6] = i + 1
+                break
+            new_person = c != 0
+        if not new_person and ti < rawt:
+            stats[6] = i + 1
+            break
+        rawt = ti
         xi = x[i]
         yi = y[i]
         if new_person:
@@ -390,12 +403,6 @@ def _kernel(
             pbit = _person_bit_bytes(data, offs[i], offs[i + 1])
             active = 1
             stats[5] += 1
-        elif speed_on:
-            dxp = xi - px
-            dyp = yi - py
-            if math.sqrt(dxp * dxp + dyp * dyp) > max_speed * ((ti - pt) * 1e-6):
-                stats[3] += 1
-                continue
         ui = (xi - ox) / cell
         vi = (yi - oy) / cell
         cix = int(math.floor(ui))
@@ -500,6 +507,7 @@ def _kernel(
     carry_i[2] = at
     carry_i[3] = pt
     carry_i[4] = pbit
+    carry_i[5] = rawt
     carry_f[0] = ax
     carry_f[1] = ay
     carry_f[2] = px
@@ -521,7 +529,6 @@ class LinkStats:
     sightings: int
     links: int
     segments: int
-    speed_outliers: int
     edge_votes: int
     persons: int
 
@@ -555,25 +562,21 @@ class VoteAccumulator:
     grid : Grid
     lt, ll : float
         Linkage Time (s) and Linkage Length (m), paper §4.
-    max_speed : float, optional
-        Drop sightings reached from the person's last kept sighting faster than this (m/s).
     record_links : int
         Capacity for recording links as (person run id, anchor t, sighting t); 0 records none.
     """
 
-    def __init__(self, *, grid: Grid, lt: float, ll: float, max_speed: float | None = None,
-                 record_links: int = 0) -> None:
-        _check_params(grid, ll, max_speed)
+    def __init__(self, *, grid: Grid, lt: float, ll: float, record_links: int = 0) -> None:
+        _check_params(grid, ll, None)
         self.grid = grid
         self.lt_us = _lt_us(lt)
         self.ll = float(ll)
-        self.max_speed = float(max_speed) if max_speed is not None else 0.0
         self._tbl = _alloc(1 << 12)
         self._meta = np.zeros(1, np.int64)
-        self._ci = np.zeros(5, np.int64)
+        self._ci = np.zeros(6, np.int64)
         self._ci[1] = -1
         self._cf = np.zeros(6, np.float64)
-        self._stats = np.zeros(6, np.int64)
+        self._stats = np.zeros(7, np.int64)
         self._links = np.zeros((record_links, 3), np.int64)
         self._nlinks = 0
         self._last_person: bytes | None = None
@@ -595,6 +598,9 @@ class VoteAccumulator:
         data = (np.frombuffer(bufs[2], dtype=np.uint8) if bufs[2] is not None
                 else np.zeros(0, np.uint8))
         first = person[0].as_py().encode("utf-8")
+        if self._last_person is not None and first < self._last_person:
+            raise InputError(f"sightings not sorted by (person, t): person {first!r} follows "
+                             f"{self._last_person!r} across batches")
         first_new = self._last_person is None or first != self._last_person
         t = _np(batch.column("t_us"), np.int64)
         x = _np(batch.column("x"), np.float64)
@@ -602,18 +608,22 @@ class VoteAccumulator:
         z = _np(batch.column("z"), np.float64, fill=np.nan)
         links = self._links[self._nlinks :]
         self._tbl, nl = _kernel(
-            offs, data, first_new, t, x, y, z, self.lt_us, self.ll, self.max_speed,
+            offs, data, first_new, t, x, y, z, self.lt_us, self.ll,
             float(self.grid.ox), float(self.grid.oy), float(self.grid.cell),
             self._tbl, self._meta, self._ci, self._cf, self._stats, links,
         )
         self._nlinks += int(nl)
+        if self._stats[6]:
+            row = int(self._stats[6]) - 1
+            raise InputError(f"sightings not sorted by (person, t) at row {row} of batch "
+                             f"(person {person[row].as_py()!r})")
         self._last_person = person[n - 1].as_py().encode("utf-8")
 
     @property
     def stats(self) -> LinkStats:
         """Counters so far."""
         s = self._stats
-        return LinkStats(int(s[0]), int(s[1]), int(s[2]), int(s[3]), int(s[4]), int(s[5]))
+        return LinkStats(int(s[0]), int(s[1]), int(s[2]), int(s[4]), int(s[5]))
 
     @property
     def links(self) -> npt.NDArray[np.int64]:
@@ -667,21 +677,20 @@ def _np(col: Any, dtype: type, fill: float | None = None) -> npt.NDArray[Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def _connect(threads: int | None = None) -> duckdb.DuckDBPyConnection:
-    con = duckdb.connect()
-    if threads:
-        con.execute("SET threads = " + str(int(threads)))  # noqa: S608 - integer setting only
-    return con
+def _connect() -> duckdb.DuckDBPyConnection:
+    return duckdb.connect()
 
 
 def _stream(con: duckdb.DuckDBPyConnection, query: str, params: dict[str, Any],
             batch_rows: int = BATCH_ROWS) -> Iterator[pa.RecordBatch]:
-    reader = con.execute(query, params).fetch_record_batch(batch_rows)
-    while True:
-        try:
-            yield reader.read_next_batch()
-        except StopIteration:
-            return
+    """Stream a query's result as Arrow record batches (DuckDB's record batch reader)."""
+    reader = con.sql(query, params=params).to_arrow_reader(batch_rows)
+    yield from reader
+
+
+def _arrow(con: duckdb.DuckDBPyConnection, query: str,
+           params: dict[str, Any] | None = None) -> pa.Table:
+    return con.sql(query, params=params or None).to_arrow_table()
 
 
 def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
@@ -768,7 +777,7 @@ def prepare_sightings(table: pa.Table) -> pa.Table:
     con = _connect()
     try:
         con.register("sightings_in", src)
-        out = con.execute(sql("linkage_input")).fetch_arrow_table()
+        out = _arrow(con, sql("linkage_input"))
     finally:
         con.close()
     return out
@@ -883,10 +892,9 @@ def diagram_of_tables(edges: pa.Table, cells: pa.Table, *, grid: Grid, keep: flo
     try:
         con.register("edges_in", edges)
         con.register("cells_in", cells)
-        e = con.execute(sql("linkage_threshold"), {"keep": _keep_param(keep),
-                                                    "min_persons": int(min_persons)}
-                        ).fetch_arrow_table()
-        c = con.execute(sql("linkage_cells_mean")).fetch_arrow_table()
+        e = _arrow(con, sql("linkage_threshold"),
+                   {"keep": _keep_param(keep), "min_persons": int(min_persons)})
+        c = _arrow(con, sql("linkage_cells_mean"))
     finally:
         con.close()
     return _diagram(e, c, grid)
@@ -941,13 +949,11 @@ def epoch_diagram(edge_files: list[Path], cell_files: list[Path], *, grid: Grid,
     con = _connect()
     try:
         if edge_files:
-            e = con.execute(sql("linkage_epoch_edges"),
-                            {"files": [str(f) for f in edge_files]}).fetch_arrow_table()
+            e = _arrow(con, sql("linkage_epoch_edges"), {"files": [str(f) for f in edge_files]})
         else:
             e = EDGE_SCHEMA.empty_table().drop_columns(["pmask"])
         if cell_files:
-            c = con.execute(sql("linkage_epoch_cells"),
-                            {"files": [str(f) for f in cell_files]}).fetch_arrow_table()
+            c = _arrow(con, sql("linkage_epoch_cells"), {"files": [str(f) for f in cell_files]})
         else:
             c = CELL_SCHEMA.empty_table()
     except duckdb.Error as exc:

@@ -131,6 +131,11 @@ public final class Launcher {
         conf.put("db.tx_log.rotation.retention_policy", "2 files");
         conf.put("db.tx_log.preallocate", "false");
         conf.put("db.shutdown_transaction_end_timeout", "2s");
+        // Bolt waits 5 s twice for idle connections and its thread pool by default: stop fast.
+        conf.put("internal.server.bolt.connection_shutdown_wait_time", "200ms");
+        conf.put("internal.server.bolt.thread_pool_shutdown_wait_time", "200ms");
+        conf.put("internal.dbms.bolt.netty_server_shutdown_quiet_period", "0");
+        conf.put("internal.dbms.bolt.netty_server_shutdown_timeout", "2s");
         Path confFile = home.resolve("conf").resolve("neo4j.conf");
         try (Writer w = Files.newBufferedWriter(confFile, StandardCharsets.UTF_8)) {
             w.write("# written by treadmap.launcher.Launcher at every start; edits are overwritten\n");

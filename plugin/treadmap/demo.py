@@ -1,0 +1,194 @@
+"""The embedded demo building and the ``treadmap demo`` chain.
+
+The demo floor is drawn here (our own geometry, no third-party data): a 2 m corridor with four
+offices above it, and below it a kitchen, a meeting room with a central table and one more
+office, all joined to the corridor by 1 m doors. :func:`demo_building` returns the plan, its
+ground-truth room raster and the rooms' names and centres, so the demo can act as the operator
+who names the discovered rooms (paper §5) and then ask the world model a reachability question.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from PIL import Image
+
+from treadmap.config import Settings
+from treadmap.floorplan import FloorPlan
+
+RES = 0.05  # metres per pixel
+WALL = 0.2  # wall thickness in metres
+
+
+@dataclass(slots=True)
+class DemoRoom:
+    """A named room of the demo building (metric frame: origin bottom-left, y up)."""
+
+    name: str
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """Centre of the room."""
+        return (self.x0 + self.x1) / 2, (self.y0 + self.y1) / 2
+
+
+@dataclass(slots=True)
+class DemoBuilding:
+    """The demo plan (furnished), its ground truth and the named rooms."""
+
+    plan: FloorPlan
+    furnished: FloorPlan
+    truth: npt.NDArray[np.int32]
+    rooms: list[DemoRoom]
+
+
+def _box(mask: npt.NDArray[np.bool_], x0: float, y0: float, x1: float, y1: float, value: bool) -> None:
+    h = mask.shape[0]
+    c0, c1 = round(x0 / RES), round(x1 / RES)
+    r0, r1 = h - round(y1 / RES), h - round(y0 / RES)
+    mask[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = value
+
+
+def demo_building() -> DemoBuilding:
+    """Draw the demo building.
+
+    Examples
+    --------
+    >>> b = demo_building()
+    >>> sorted(r.name for r in b.rooms)[:3]
+    ['Corridor', 'Kitchen', 'Meeting Room']
+    >>> int(b.truth.max()) == len(b.rooms)
+    True
+    """
+    width, height = 30.0, 16.0
+    free = np.zeros((round(height / RES), round(width / RES)), dtype=bool)
+    rooms: list[DemoRoom] = []
+    w = WALL
+    corridor = DemoRoom("Corridor", w, 7.0, width - w, 9.0)
+    rooms.append(corridor)
+    # Offices above the corridor, 4 × 7 m wide.
+    top = [("Office 1", 0.0), ("Office 2", 7.5), ("Office 3", 15.0), ("Office 4", 22.5)]
+    for name, x in top:
+        rooms.append(DemoRoom(name, x + w, 9.0 + w, x + 7.5 - w / 2, height - w))
+    bottom = [("Kitchen", 0.0, 8.0), ("Meeting Room", 8.0, 20.0), ("Office 5", 20.0, 30.0)]
+    for name, x0, x1 in bottom:
+        rooms.append(DemoRoom(name, x0 + w, w, x1 - w / 2, 7.0 - w))
+    for r in rooms:
+        _box(free, r.x0, r.y0, r.x1, r.y1, True)
+    # Doors (1 m) through the walls between each room and the corridor.
+    for r in rooms[1:]:
+        cx = r.x0 + 1.5 if r.name != "Meeting Room" else r.centre[0]
+        if r.y0 > corridor.y1 - 1e-9:
+            _box(free, cx - 0.5, corridor.y1 - 0.01, cx + 0.5, r.y0 + 0.01, True)
+        else:
+            _box(free, cx - 0.5, r.y1 - 0.01, cx + 0.5, corridor.y0 + 0.01, True)
+    truth = np.zeros(free.shape, dtype=np.int32)
+    for k, r in enumerate(rooms, start=1):
+        sub = np.zeros_like(free)
+        _box(sub, r.x0, r.y0, r.x1, r.y1, True)
+        truth[sub & free] = k
+    furnished = free.copy()
+    meeting = next(r for r in rooms if r.name == "Meeting Room")
+    mx, my = meeting.centre
+    _box(furnished, mx - 2.0, my - 0.8, mx + 2.0, my + 0.8, False)  # the meeting table
+    for r in rooms:
+        if r.name.startswith("Office"):
+            # a desk along the wall away from the door
+            far_y = r.y1 - 0.7 if r.y0 > corridor.y1 else r.y0
+            _box(furnished, r.x1 - 3.2, far_y, r.x1 - 0.4, far_y + 0.7, False)
+    kitchen = next(r for r in rooms if r.name == "Kitchen")
+    _box(furnished, kitchen.x0, kitchen.y0, kitchen.x0 + 0.6, kitchen.y1 - 1.0, False)  # counter
+    return DemoBuilding(
+        plan=FloorPlan(free=free, resolution=RES, name="demo"),
+        furnished=FloorPlan(free=furnished, resolution=RES, name="demo_furnished"),
+        truth=truth,
+        rooms=rooms,
+    )
+
+
+def save_png(mask: npt.NDArray[np.bool_], path: Path) -> Path:
+    """Write a free-space mask as an IPA-style PNG (white free, black occupied)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.where(mask, 255, 0).astype(np.uint8)).save(path)
+    return path
+
+
+def truth_png(building: DemoBuilding) -> npt.NDArray[np.bool_]:
+    """The GT segmentation image: free space with black lines across every doorway."""
+    gt = building.plan.free.copy()
+    labels = building.truth
+    # A pixel that is free but in no room lies in a door opening: draw it black.
+    gt[(labels == 0)] = False
+    return gt
+
+
+def run_demo(
+    settings: Settings,
+    *,
+    out: Path,
+    people: int,
+    hours: float,
+    days: int,
+    seed: int,
+    graph: bool,
+    console: Any,
+) -> dict[str, Any]:
+    """Simulate the demo building, ingest, refresh, publish, name rooms and ask a question."""
+    import pyarrow.parquet as pq
+
+    from treadmap import pipeline, simulate
+    from treadmap.ingest import ingest_paths
+
+    building = demo_building()
+    out.mkdir(parents=True, exist_ok=True)
+    save_png(building.plan.free, out / "demo.png")
+    save_png(building.furnished.free, out / "demo_furnitures.png")
+    save_png(truth_png(building), out / "demo_gt_segmentation.png")
+    sightings = out / "demo_sightings.parquet"
+    if not sightings.is_file():
+        console.print(f"simulating {people} people × {hours:g} h × {days} day(s) …")
+        table = simulate.simulate(
+            building.furnished, truth=building.truth, people=people, hours=hours, days=days,
+            seed=seed,
+        )
+        pq.write_table(table, sightings)
+    report = ingest_paths(settings, [sightings])
+    console.print(f"ingested {report.accepted} sightings into {settings.state}")
+    answer: dict[str, Any] = {}
+    if graph:
+        from treadmap import server
+
+        server.ensure_running(settings, console=console)
+    result = pipeline.refresh(settings, publish=graph)
+    console.print(
+        f"epoch {result.epoch}: {result.counts.get('regions', 0)} regions, "
+        f"{result.counts.get('doorways', 0)} doorways, {result.counts.get('objects', 0)} objects"
+    )
+    from treadmap.export import write_geojson
+
+    topo = pipeline.load_topology(settings)
+    write_geojson(topo, out / "demo.geojson")
+    if graph:
+        from treadmap import operators, world
+
+        named = operators.name_regions_at(
+            settings, {r.name: r.centre for r in building.rooms}
+        )
+        console.print(f"operator named {len(named)} discovered spaces after the demo plan")
+        result = pipeline.refresh(settings, publish=True)
+        client = world.connect(settings)
+        try:
+            answer = client.can_reach("Office 1", "Kitchen")
+        finally:
+            client.close()
+        console.print(f"can I get to the Kitchen from Office 1? {answer}")
+    console.print(f"results: state {settings.state}, files in {out}")
+    return answer

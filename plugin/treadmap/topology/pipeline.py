@@ -1,0 +1,204 @@
+"""The topology stage on a :class:`~treadmap.topology.space.Space` (paper §5).
+
+skeleton with clearance (Fig. 9) → skeleton graph → refine/prune/refine (Fig. 10) → critical
+points and lines → candidate regions (Fig. 11) → doorway decision and rooms → objects (Fig. 12).
+:func:`analyse` returns a :class:`TopologyResult` holding every intermediate product (for the
+figures and for routes); :func:`to_topology` turns it into the shared :class:`treadmap.model.Topology`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import networkx as nx
+import numpy as np
+from scipy import ndimage as ndi
+from shapely.geometry import LineString
+
+from treadmap.config import TopologySettings
+from treadmap.model import BackbonePath, Doorway, Region, SpaceObject, Topology, Waypoint
+from treadmap.topology.critical import CriticalPoint, critical_points, dedupe
+from treadmap.topology.graph import simplify, skeleton_graph
+from treadmap.topology.objects import FoundObject, find_objects
+from treadmap.topology.regions import Partition, cut_regions, decide, mask_polygon, stable_id
+from treadmap.topology.skeleton import Skeleton, skeleton_of
+from treadmap.topology.space import Space
+
+_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+#: A doorway's clearance is at most this fraction of the largest clearance of each side.
+DEFAULT_DOOR_RATIO = 1.5
+#: Regions longer than this many widths (area / width²) are corridors.
+CORRIDOR_ELONGATION = 4.0
+
+
+@dataclass(slots=True)
+class TopologyResult:
+    """Everything the topology stage computed for one space (documented contract for figures).
+
+    Attributes
+    ----------
+    space : Space
+        The free-space raster the stages ran on (linked space in movement mode).
+    skeleton : Skeleton
+        Skeleton pixels and clearance (Fig. 9).
+    graph : networkx.MultiGraph
+        The full skeleton graph (Fig. 9).
+    backbone : networkx.MultiGraph
+        After refine → prune → refine (Fig. 10).
+    critical : list of CriticalPoint
+        All critical points with their lines (Fig. 11 candidates).
+    partition : Partition
+        Candidate regions, accepted doorways and the room labels.
+    objects : list of FoundObject
+    topology : treadmap.model.Topology
+    """
+
+    space: Space
+    skeleton: Skeleton
+    graph: nx.MultiGraph
+    backbone: nx.MultiGraph
+    critical: list[CriticalPoint]
+    partition: Partition
+    objects: list[FoundObject]
+    topology: Topology = field(default_factory=Topology)
+
+
+def drop_specks(space: Space, *, min_area_m2: float) -> Space:
+    """Remove free components smaller than *min_area_m2*: noise, not space anyone can use."""
+    lab, n = ndi.label(space.free, structure=_FOUR)
+    if n == 0:
+        return space
+    sizes = np.bincount(lab.ravel(), minlength=n + 1) * space.res * space.res
+    keep = sizes >= min_area_m2
+    keep[0] = False
+    free = keep[lab]
+    if bool((free == space.free).all()):
+        return space
+    return replace(space, free=free)
+
+
+def _setting(settings: TopologySettings | None, name: str, default: Any) -> Any:
+    return getattr(settings, name, default) if settings is not None else default
+
+
+def analyse(space: Space, *, settings: TopologySettings | None = None,
+            mode: str = "map") -> TopologyResult:
+    """Run every stage on *space* and return all products (see :class:`TopologyResult`)."""
+    door_width = float(_setting(settings, "door_width", 1.5))
+    min_room_area = float(_setting(settings, "min_room_area", 1.0))
+    door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
+    space = drop_specks(space, min_area_m2=min_room_area)
+    skel = skeleton_of(space)
+    g = skeleton_graph(skel, space.res)
+    backbone = simplify(g)
+    pts = dedupe(critical_points(g, skel, space.free, space.res, max_clearance=door_width / 2),
+                 space.res)
+    labels, cuts = cut_regions(space, pts)
+    part = decide(space, skel, labels, cuts, door_ratio=door_ratio, min_room_area=min_room_area)
+    objs = find_objects(space, part.rooms)
+    res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
+                         partition=part, objects=objs)
+    res.topology = to_topology(res, mode=mode)
+    return res
+
+
+def _xy(space: Space, pix: tuple[int, int] | tuple[float, float]) -> tuple[float, float]:
+    x, y = space.to_xy(pix[0], pix[1])
+    return float(x), float(y)
+
+
+def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
+    """Assemble the shared :class:`~treadmap.model.Topology` (regions, doorways, objects, backbone)."""
+    space = res.space
+    rooms = res.partition.rooms
+    clear = res.skeleton.clearance
+    labels = [int(v) for v in np.unique(rooms) if v > 0]
+    regions: list[Region] = []
+    id_of: dict[int, str] = {}
+    used: set[str] = set()
+    nxp = rooms.shape[1]
+    for lb in labels:
+        mask = rooms == lb
+        flat = np.flatnonzero(mask.ravel())
+        c = clear.ravel()[flat]
+        rep = int(flat[np.lexsort((flat, -c))[0]])
+        x, y = _xy(space, divmod(rep, nxp))
+        rid = stable_id("R", x, y)
+        k = 1
+        while rid in used:
+            k += 1
+            rid = f"{stable_id('R', x, y)}.{k}"
+        used.add(rid)
+        id_of[lb] = rid
+        poly = mask_polygon(mask, space)
+        area = float(mask.sum() * space.res * space.res)
+        width = 2.0 * float(c.max())
+        elong = area / max(width * width, 1e-9)
+        stats = {"max_clearance_m": float(c.max()), "elongation": float(elong)}
+        if space.dwell is not None:
+            stats["dwell"] = float(space.dwell[mask].sum())
+        if space.flow is not None:
+            stats["flow"] = float(space.flow[mask].sum())
+        kind = "corridor" if elong >= CORRIDOR_ELONGATION else "room"
+        regions.append(Region(id=rid, polygon=poly, area_m2=area, kind=kind, stats=stats))
+    doorways: list[Doorway] = []
+    seen: set[str] = set()
+    for k in res.partition.doors:
+        cut = res.partition.cuts[k]
+        p = cut.point
+        ra, rb = int(rooms[p.q1] if False else 0), 0
+        del ra, rb
+        a = id_of.get(int(res.partition.rooms[res.partition.candidates == cut.a][0]))
+        b = id_of.get(int(res.partition.rooms[res.partition.candidates == cut.b][0]))
+        if a is None or b is None or a == b:
+            continue
+        q1, q2 = _xy(space, p.q1), _xy(space, p.q2)
+        mid = _xy(space, p.p)
+        did = stable_id("D", *mid)
+        n = 1
+        while did in seen:
+            n += 1
+            did = f"{stable_id('D', *mid)}.{n}"
+        seen.add(did)
+        doorways.append(Doorway(id=did, line=LineString([q1, mid, q2]), width_m=p.width,
+                                clearance_m=p.clearance, connects=(min(a, b), max(a, b)),
+                                confidence=cut.confidence, flow=cut.flow))
+    objects: list[SpaceObject] = []
+    for o in res.objects:
+        oid = stable_id("O", *o.centre)
+        objects.append(SpaceObject(id=oid, polygon=o.polygon, kind=o.kind, size_m=o.size_m,
+                                   orientation_deg=o.orientation_deg,
+                                   region=id_of.get(o.room_label), mean_height_m=o.mean_height_m))
+    waypoints: list[Waypoint] = []
+    paths: list[BackbonePath] = []
+    wid: dict[int, str] = {}
+    for n_ in sorted(res.backbone.nodes):
+        d = res.backbone.nodes[n_]
+        x, y = _xy(space, (d["j"], d["i"]))
+        w = f"W{n_}"
+        wid[n_] = w
+        lb = int(rooms[d["j"], d["i"]])
+        waypoints.append(Waypoint(id=w, x=x, y=y, clearance_m=float(d["clearance"]),
+                                  region=id_of.get(lb)))
+    for u, v, _k, d in sorted(res.backbone.edges(keys=True, data=True),
+                              key=lambda e: (e[0], e[1], e[2])):
+        js, is_ = np.divmod(np.asarray(d["pixels"]), nxp)
+        xs, ys = space.to_xy(js, is_)
+        coords = [(float(a), float(b)) for a, b in zip(xs, ys, strict=True)]
+        paths.append(BackbonePath(source=wid[u], target=wid[v], length_m=float(d["length"]),
+                                  min_clearance_m=float(d["min_clearance"]), coords=coords))
+    meta: dict[str, Any] = {
+        "mode": mode,
+        "resolution_m": space.res,
+        "origin": [space.x0, space.y0],
+        "shape": list(space.shape),
+        "critical_points": len(res.critical),
+        "candidate_regions": int(res.partition.candidates.max()),
+        "skeleton_nodes": res.graph.number_of_nodes(),
+        "skeleton_edges": res.graph.number_of_edges(),
+        "backbone_nodes": res.backbone.number_of_nodes(),
+        "backbone_edges": res.backbone.number_of_edges(),
+    }
+    return Topology(regions=regions, doorways=doorways, objects=objects, waypoints=waypoints,
+                    paths=paths, meta=meta)
