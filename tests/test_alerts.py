@@ -174,7 +174,9 @@ def test_entry_point_subscriber_is_loaded(tmp_path: Path, monkeypatch: pytest.Mo
     s = load_settings(None, env={}, state=tmp_path)
     report = dispatch(s, [_event()], sinks=[])
     assert report.delivered == ["entry point mw"]
-    assert sys.modules["mwsub"].RECEIVED == [_event().to_json()]
+    received = sys.modules["mwsub"].RECEIVED
+    monkeypatch.delitem(sys.modules, "mwsub")
+    assert received == [_event().to_json()]
 
 
 def test_person_subjects_never_reach_sinks(tmp_path: Path) -> None:

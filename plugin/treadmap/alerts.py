@@ -7,9 +7,9 @@ Sinks
 * **JSON Lines** (``jsonl = "alerts.jsonl"``, relative paths are under the state directory): one
   object per line with exactly the keys ``type``, ``epoch``, ``previousEpoch``, ``subjects``,
   ``position``, ``detail``.
-* **webhook** (``webhook = "http://127.0.0.1:9000/hook"``): one HTTP ``POST`` per event with the same
-  JSON object, retried ``webhook_retries`` times with exponential back-off on connection errors,
-  time-outs, HTTP 429 and 5xx.
+* **webhook** (``webhook = "http://127.0.0.1:9000/hook"``): one HTTP ``POST`` per event with the
+  same JSON object, retried ``webhook_retries`` times with exponential back-off on connection
+  errors, time-outs, HTTP 429 and 5xx.
 * **in-process subscribers**: callables registered with :func:`subscribe`, and those advertised
   by installed packages under the entry point group ``treadmap.alerts`` (loaded with
   :mod:`importlib.metadata`), each called with every :class:`~treadmap.drift.ChangeEvent`.

@@ -70,12 +70,15 @@ __all__ = [
     "LinkStats",
     "VoteAccumulator",
     "day_votes",
+    "drop_speed_outliers",
     "diagram_of_tables",
     "epoch_diagram",
     "linear_count",
     "links_of_table",
     "person_bit",
     "prepare_sightings",
+    "settle_ll",
+    "sweep_max_vote",
     "threshold_cut",
     "votes_of_table",
 ]
@@ -627,7 +630,7 @@ class VoteAccumulator:
 
     @property
     def links(self) -> npt.NDArray[np.int64]:
-        """Recorded links ``(person run id, anchor t_us, sighting t_us)`` (first ``record_links``)."""
+        """Recorded links ``(person run id, anchor t_us, sighting t_us)``."""
         return self._links[: self._nlinks].copy()
 
     def tables(self) -> tuple[pa.Table, pa.Table]:
@@ -708,7 +711,10 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
     lt, ll : float
         Linkage Time (s) and Linkage Length (m), paper §4.
     max_speed : float, optional
-        Optional speed-outlier filter (m/s) relative to each person's last kept sighting.
+        Optional speed-outlier filter (m/s) with the ingest rule
+        (:func:`treadmap.ingest.speed_outliers`); the archive is already filtered at ingest, so
+        the nightly job passes ``None``. When given, the day is read whole (one day, not the
+        archive) because the rule looks ahead.
 
     Returns
     -------
@@ -716,13 +722,19 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
         ``edges``: ix int32, iy int32, dir int8 (0 = E, 1 = N), votes, persons, pmask (int64);
         ``cells``: ix, iy, sightings, z_sum, z_count.
     """
-    acc = VoteAccumulator(grid=grid, lt=lt, ll=ll, max_speed=max_speed)
+    _check_params(grid, ll, max_speed)
+    acc = VoteAccumulator(grid=grid, lt=lt, ll=ll)
     if not Path(path).is_file():
         raise InputError(f"{path}: archive day file not found")
     con = _connect()
     try:
-        for batch in _stream(con, sql("linkage_day_scan"), {"path": str(path)}):
-            acc.feed(batch)
+        if max_speed is None:
+            for batch in _stream(con, sql("linkage_day_scan"), {"path": str(path)}):
+                acc.feed(batch)
+        else:
+            day = _arrow(con, sql("linkage_day_scan"), {"path": str(path)})
+            for batch in drop_speed_outliers(day, max_speed=max_speed).to_batches(BATCH_ROWS):
+                acc.feed(batch)
     except duckdb.Error as exc:
         raise InputError(f"{path}: cannot read archive day file: {exc}") from None
     finally:
@@ -783,9 +795,27 @@ def prepare_sightings(table: pa.Table) -> pa.Table:
     return out
 
 
+def drop_speed_outliers(prepared: pa.Table, *, max_speed: float) -> pa.Table:
+    """Remove speed outliers from a prepared (sorted) table with the ingest rule.
+
+    The rule is :func:`treadmap.ingest.speed_outliers` (a jump faster than *max_speed* from the
+    last good sighting that the track comes back from), so ``treadmap votes --max-speed`` and
+    the archive's quarantine agree.
+    """
+    from treadmap.ingest import speed_outliers
+
+    view = pa.table({"person": prepared.column("person"), "t": prepared.column("t_us"),
+                     "x": prepared.column("x"), "y": prepared.column("y")})
+    bad = speed_outliers(view, max_speed=max_speed)
+    return prepared.filter(pa.array(~bad)) if bad.any() else prepared
+
+
 def _run_table(prepared: pa.Table, *, grid: Grid, lt: float, ll: float,
                max_speed: float | None, record_links: int = 0) -> VoteAccumulator:
-    acc = VoteAccumulator(grid=grid, lt=lt, ll=ll, max_speed=max_speed, record_links=record_links)
+    _check_params(grid, ll, max_speed)
+    if max_speed is not None:
+        prepared = drop_speed_outliers(prepared, max_speed=max_speed)
+    acc = VoteAccumulator(grid=grid, lt=lt, ll=ll, record_links=record_links)
     for batch in prepared.to_batches(max_chunksize=BATCH_ROWS):
         acc.feed(batch)
     return acc
@@ -823,7 +853,7 @@ def votes_of_table(table: pa.Table, *, grid: Grid, lt: float, ll: float, keep: f
     keep : float
         Fraction of voted edges to keep (paper: 0.6).
     max_speed : float, optional
-        Optional speed-outlier filter (m/s).
+        Optional speed-outlier filter (m/s), see :func:`drop_speed_outliers`.
     """
     threshold_cut(np.zeros(0, np.int64), keep)  # validate keep early
     acc = _run_table(prepare_sightings(table), grid=grid, lt=lt, ll=ll, max_speed=max_speed)
@@ -880,7 +910,8 @@ def linear_count(pmask: npt.NDArray[np.int64] | int) -> npt.NDArray[np.float64]:
         ones += ((m >> np.uint64(b)) & np.uint64(1)).astype(np.int64)
     zeros = 64 - ones
     with np.errstate(divide="ignore"):
-        est = np.where(zeros == 0, 64.0 * math.log(64.0), 64.0 * np.log(64.0 / np.maximum(zeros, 1)))
+        est = np.where(zeros == 0, 64.0 * math.log(64.0),
+                       64.0 * np.log(64.0 / np.maximum(zeros, 1)))
     return est
 
 

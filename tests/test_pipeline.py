@@ -1,0 +1,65 @@
+"""The nightly job: daily votes computed once per day, late data recomputes one day only."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from treadmap import pipeline
+from treadmap.config import load_settings
+from treadmap.ingest import day_file, ingest_paths
+
+
+def _walk(person: str, day: str, hour: int, n: int = 120) -> str:
+    # a person walking along x at 1 m/s, sighted once a second
+    return "".join(f"{person},{day}T{hour:02d}:{i // 60:02d}:{i % 60:02d}Z,{i * 1.0:.1f},{1.0 + (i % 3) * 0.05:.2f}\n"
+                   for i in range(n))
+
+
+@pytest.fixture
+def settings(tmp_path: Path):
+    return load_settings(None, env={}, state=tmp_path / "state")
+
+
+def test_daily_votes_once_per_day_and_late_data_recomputes_that_day(settings, tmp_path: Path) -> None:
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _walk("p", "2026-03-02", 9) + _walk("q", "2026-03-03", 9))
+    ingest_paths(settings, [a])
+    done, sightings, problems = pipeline.compute_daily_votes(settings)
+    assert done == ["2026-03-02", "2026-03-03"] and sightings == 240 and not problems
+    assert pipeline.compute_daily_votes(settings)[0] == []
+    time.sleep(0.01)
+    late = tmp_path / "late.csv"
+    late.write_text("person,t,x,y\n" + _walk("r", "2026-03-02", 11))
+    ingest_paths(settings, [late])
+    done, sightings, _ = pipeline.compute_daily_votes(settings)
+    assert done == ["2026-03-02"] and sightings == 240
+
+
+def test_changed_linkage_parameters_recompute_every_day(settings, tmp_path: Path) -> None:
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _walk("p", "2026-03-02", 9))
+    ingest_paths(settings, [a])
+    pipeline.compute_daily_votes(settings)
+    settings.linkage.ll = 0.5
+    assert pipeline.compute_daily_votes(settings)[0] == ["2026-03-02"]
+
+
+def test_corrupt_day_file_is_reported_and_other_days_processed(settings, tmp_path: Path) -> None:
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _walk("p", "2026-03-02", 9) + _walk("q", "2026-03-03", 9))
+    ingest_paths(settings, [a])
+    bad = day_file(settings.state, "2026-03-03")
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])  # truncated
+    done, _, problems = pipeline.compute_daily_votes(settings)
+    assert done == ["2026-03-02"]
+    assert len(problems) == 1 and "2026-03-03" in problems[0]
+
+
+def test_epoch_window() -> None:
+    days = ["2026-01-01", "2026-01-10", "2026-01-27", "2026-01-28"]
+    assert pipeline.epoch_window(days, until=None, epoch_days=27) == days[1:]
+    assert pipeline.epoch_window(days, until="2026-01-27", epoch_days=27) == days[:3]
+    assert pipeline.epoch_window([], until=None, epoch_days=27) == []
