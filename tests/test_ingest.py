@@ -80,7 +80,9 @@ def test_times_are_utc_with_offsets_and_epoch_seconds(tmp_path: Path) -> None:
     assert rows[("bob", 5)].timestamp() == 1767603600
 
 
-def test_archive_is_partitioned_by_utc_day_sorted_and_pseudonymised(settings, tmp_path: Path) -> None:
+def test_archive_is_partitioned_by_utc_day_sorted_and_pseudonymised(
+    settings, tmp_path: Path
+) -> None:
     report = ingest_paths(settings, [write(tmp_path, "a.csv", CSV)])
     assert report.accepted == 6
     assert archived_days(settings.state) == ["2026-01-05", "2026-01-06"]
@@ -124,10 +126,12 @@ def test_late_data_merges_into_its_day(settings, tmp_path: Path) -> None:
 
 
 def test_speed_outliers_catch_reflections_not_relocations() -> None:
-    t = pa.array([0, 1_000_000, 2_000_000, 3_000_000, 60_000_000, 61_000_000],
-                 pa.timestamp("us", tz="UTC"))
-    table = pa.table({"person": ["a"] * 6, "t": t,
-                      "x": [0.0, 0.5, 30.0, 1.0, 200.0, 200.5], "y": [0.0] * 6})
+    t = pa.array(
+        [0, 1_000_000, 2_000_000, 3_000_000, 60_000_000, 61_000_000], pa.timestamp("us", tz="UTC")
+    )
+    table = pa.table(
+        {"person": ["a"] * 6, "t": t, "x": [0.0, 0.5, 30.0, 1.0, 200.0, 200.5], "y": [0.0] * 6}
+    )
     bad = speed_outliers(table, max_speed=10.0)
     # 30 m in 1 s then back: a reflection. 199 m in 57 s is 3.5 m/s: fine.
     assert bad.tolist() == [False, False, True, False, False, False]
@@ -147,8 +151,9 @@ def test_speed_outliers_are_quarantined(settings, tmp_path: Path) -> None:
 
 
 def test_jsonl_and_parquet_inputs_and_custom_columns(settings, tmp_path: Path) -> None:
-    lines = [json.dumps({"who": 7, "when": 1767603600 + i, "px": i * 0.5, "py": 0.0})
-             for i in range(3)]
+    lines = [
+        json.dumps({"who": 7, "when": 1767603600 + i, "px": i * 0.5, "py": 0.0}) for i in range(3)
+    ]
     lines.insert(1, "{not json")
     p = write(tmp_path, "a.jsonl", "\n".join(lines) + "\n")
     cols = IngestSettings(person="who", t="when", x="px", y="py")
@@ -157,8 +162,17 @@ def test_jsonl_and_parquet_inputs_and_custom_columns(settings, tmp_path: Path) -
     assert [(q["row"], q["reason"]) for q in res.quarantine] == [(2, "malformed_row")]
     assert set(res.table["person"].to_pylist()) == {"7"}
     pq_path = tmp_path / "a.parquet"
-    pq.write_table(pa.table({"person": [1, 1], "t": pa.array([0, 1_000_000], pa.timestamp("us")),
-                             "x": [0.0, float("inf")], "y": [0.0, 0.0]}), pq_path)
+    pq.write_table(
+        pa.table(
+            {
+                "person": [1, 1],
+                "t": pa.array([0, 1_000_000], pa.timestamp("us")),
+                "x": [0.0, float("inf")],
+                "y": [0.0, 0.0],
+            }
+        ),
+        pq_path,
+    )
     res = read_sightings(pq_path)
     assert res.table.num_rows == 1
     assert [q["reason"] for q in res.quarantine] == ["non_finite"]
@@ -185,7 +199,15 @@ def test_cli_exit_codes(tmp_path: Path) -> None:
     assert "duplicate" in ok.output and "archived 6 sightings" in ok.output
     bad = runner.invoke(app, ["--state", state, "ingest", str(tmp_path / "missing.csv")])
     assert bad.exit_code != 0
-    mixed = runner.invoke(app, ["--state", state, "ingest", str(tmp_path / "missing.csv"),
-                                str(write(tmp_path, "c.csv", "person,t,x,y\nq,5,1,1\n"))])
+    mixed = runner.invoke(
+        app,
+        [
+            "--state",
+            state,
+            "ingest",
+            str(tmp_path / "missing.csv"),
+            str(write(tmp_path, "c.csv", "person,t,x,y\nq,5,1,1\n")),
+        ],
+    )
     assert mixed.exit_code == 0 and "missing.csv" in mixed.output
     assert "Example" in runner.invoke(app, ["ingest", "--help"]).output

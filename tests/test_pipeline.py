@@ -14,8 +14,11 @@ from treadmap.ingest import day_file, ingest_paths
 
 def _walk(person: str, day: str, hour: int, n: int = 120) -> str:
     # a person walking along x at 1 m/s, sighted once a second
-    return "".join(f"{person},{day}T{hour:02d}:{i // 60:02d}:{i % 60:02d}Z,{i * 1.0:.1f},{1.0 + (i % 3) * 0.05:.2f}\n"
-                   for i in range(n))
+    return "".join(
+        f"{person},{day}T{hour:02d}:{i // 60:02d}:{i % 60:02d}Z,"
+        f"{i * 1.0:.1f},{1.0 + (i % 3) * 0.05:.2f}\n"
+        for i in range(n)
+    )
 
 
 @pytest.fixture
@@ -23,7 +26,9 @@ def settings(tmp_path: Path):
     return load_settings(None, env={}, state=tmp_path / "state")
 
 
-def test_daily_votes_once_per_day_and_late_data_recomputes_that_day(settings, tmp_path: Path) -> None:
+def test_daily_votes_once_per_day_and_late_data_recomputes_that_day(
+    settings, tmp_path: Path
+) -> None:
     a = tmp_path / "a.csv"
     a.write_text("person,t,x,y\n" + _walk("p", "2026-03-02", 9) + _walk("q", "2026-03-03", 9))
     ingest_paths(settings, [a])

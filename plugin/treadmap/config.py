@@ -192,8 +192,11 @@ def load_settings(
     """
     env = os.environ if env is None else env
     settings = Settings()
-    sections = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
-                if dataclasses.is_dataclass(getattr(settings, f.name))}
+    sections = {
+        f.name: getattr(settings, f.name)
+        for f in dataclasses.fields(settings)
+        if dataclasses.is_dataclass(getattr(settings, f.name))
+    }
     if path is not None:
         p = Path(path)
         if p.is_file():
@@ -214,7 +217,7 @@ def load_settings(
     for name, value in sorted(env.items()):
         if not name.startswith("TREADMAP_"):
             continue
-        rest = name[len("TREADMAP_"):].lower()
+        rest = name[len("TREADMAP_") :].lower()
         if rest == "state":
             settings.state = Path(value)
             continue

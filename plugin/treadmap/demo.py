@@ -50,11 +50,13 @@ class DemoBuilding:
     rooms: list[DemoRoom]
 
 
-def _box(mask: npt.NDArray[np.bool_], x0: float, y0: float, x1: float, y1: float, value: bool) -> None:
+def _box(
+    mask: npt.NDArray[np.bool_], x0: float, y0: float, x1: float, y1: float, value: bool
+) -> None:
     h = mask.shape[0]
     c0, c1 = round(x0 / RES), round(x1 / RES)
     r0, r1 = h - round(y1 / RES), h - round(y0 / RES)
-    mask[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = value
+    mask[max(r0, 0) : max(r1, 0), max(c0, 0) : max(c1, 0)] = value
 
 
 def demo_building() -> DemoBuilding:
@@ -156,7 +158,11 @@ def run_demo(
     if not sightings.is_file():
         console.print(f"simulating {people} people × {hours:g} h × {days} day(s) …")
         table = simulate.simulate(
-            building.furnished, truth=building.truth, people=people, hours=hours, days=days,
+            building.furnished,
+            truth=building.truth,
+            people=people,
+            hours=hours,
+            days=days,
             seed=seed,
         )
         pq.write_table(table, sightings)
@@ -179,9 +185,7 @@ def run_demo(
     if graph:
         from treadmap import operators, world
 
-        named = operators.name_regions_at(
-            settings, {r.name: r.centre for r in building.rooms}
-        )
+        named = operators.name_regions_at(settings, {r.name: r.centre for r in building.rooms})
         console.print(f"operator named {len(named)} discovered spaces after the demo plan")
         result = pipeline.refresh(settings, publish=True)
         client = world.connect(settings)

@@ -180,8 +180,7 @@ def pseudonymise(ids: Iterable[str], key: bytes) -> dict[str, str]:
     True
     """
     return {
-        pid: hmac.new(key, pid.encode("utf-8"), hashlib.sha256).hexdigest()[:16]
-        for pid in set(ids)
+        pid: hmac.new(key, pid.encode("utf-8"), hashlib.sha256).hexdigest()[:16] for pid in set(ids)
     }
 
 
@@ -256,7 +255,8 @@ def _read_csv(path: Path, columns: IngestSettings) -> tuple[pa.Table, list[dict[
         read_options=pacsv.ReadOptions(encoding="utf-8", use_threads=False),
         parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=on_invalid),
         convert_options=pacsv.ConvertOptions(
-            column_types={name: pa.string() for name in header}, strings_can_be_null=True,
+            column_types={name: pa.string() for name in header},
+            strings_can_be_null=True,
             null_values=[""],
         ),
     )
@@ -286,8 +286,13 @@ def _read_jsonl(path: Path, columns: IngestSettings) -> tuple[pa.Table, list[dic
                     raise ValueError("not a JSON object")
             except ValueError as exc:
                 bad.append(
-                    {"row": number, "reason": "malformed_row", "detail": f"invalid JSON: {exc}",
-                     "person": None, "values": json.dumps({"text": line[:200]})}
+                    {
+                        "row": number,
+                        "reason": "malformed_row",
+                        "detail": f"invalid JSON: {exc}",
+                        "person": None,
+                        "values": json.dumps({"text": line[:200]}),
+                    }
                 )
                 continue
             names.update(obj)
@@ -307,7 +312,9 @@ def _read_jsonl(path: Path, columns: IngestSettings) -> tuple[pa.Table, list[dic
     return table, bad
 
 
-def _read_raw(path: Path, columns: IngestSettings, fmt: str | None) -> tuple[pa.Table, list[dict[str, object]]]:
+def _read_raw(
+    path: Path, columns: IngestSettings, fmt: str | None
+) -> tuple[pa.Table, list[dict[str, object]]]:
     if not path.exists():
         raise InputError(f"{path}: no such file")
     if not path.is_file():
@@ -328,7 +335,9 @@ def _read_raw(path: Path, columns: IngestSettings, fmt: str | None) -> tuple[pa.
     raise InputError(f"{path}: unknown input format {kind!r}")
 
 
-def _validate(con: duckdb.DuckDBPyConnection, raw: pa.Table) -> tuple[pa.Table, list[dict[str, object]]]:
+def _validate(
+    con: duckdb.DuckDBPyConnection, raw: pa.Table
+) -> tuple[pa.Table, list[dict[str, object]]]:
     con.register("raw_rows", raw)
     judged = con.sql(resources.sql("ingest_validate")).to_arrow_table()
     con.unregister("raw_rows")
@@ -341,9 +350,13 @@ def _validate(con: duckdb.DuckDBPyConnection, raw: pa.Table) -> tuple[pa.Table, 
     for rec in bad.to_pylist():
         src = raw.slice(raw_by_row[rec["row"]], 1).to_pylist()[0]
         quarantine.append(
-            {"row": rec["row"], "reason": rec["reason"], "detail": rec["detail"],
-             "person": src["person"],
-             "values": json.dumps({k: src[k] for k in ("t", "x", "y", "z", "floor")})}
+            {
+                "row": rec["row"],
+                "reason": rec["reason"],
+                "detail": rec["detail"],
+                "person": src["person"],
+                "values": json.dumps({k: src[k] for k in ("t", "x", "y", "z", "floor")}),
+            }
         )
     return good, quarantine
 
@@ -378,7 +391,8 @@ def read_sightings(
     p = Path(path)
     columns = columns or IngestSettings()
     if table is not None:
-        raw, malformed = _raw_from_table(table, IngestSettings(), p), []
+        raw = _raw_from_table(table, IngestSettings(), p)
+        malformed: list[dict[str, object]] = []
     else:
         raw, malformed = _read_raw(p, columns, fmt)
     con = _connect()
@@ -391,9 +405,13 @@ def read_sightings(
         keep = pc.invert(pc.is_in(good["row"], value_set=dups["row"]))
         for rec in good.filter(pc.invert(keep)).to_pylist():
             quarantine.append(
-                {"row": rec["row"], "reason": "duplicate", "person": rec["person"],
-                 "detail": f"duplicate of (person, t={rec['t'].isoformat()}); first kept",
-                 "values": json.dumps({"x": rec["x"], "y": rec["y"]})}
+                {
+                    "row": rec["row"],
+                    "reason": "duplicate",
+                    "person": rec["person"],
+                    "detail": f"duplicate of (person, t={rec['t'].isoformat()}); first kept",
+                    "values": json.dumps({"x": rec["x"], "y": rec["y"]}),
+                }
             )
         good = good.filter(keep)
         del dup_rows
@@ -449,7 +467,9 @@ def _outlier_kernel(
     return bad
 
 
-def speed_outliers(table: pa.Table, *, max_speed: float, lookahead: int = 8) -> npt.NDArray[np.bool_]:
+def speed_outliers(
+    table: pa.Table, *, max_speed: float, lookahead: int = 8
+) -> npt.NDArray[np.bool_]:
     """Flag sightings that imply a physically impossible jump (speed above *max_speed*).
 
     A sighting too far from the previous good one is an outlier when the first of the next
@@ -560,8 +580,12 @@ def _merge_into_archive(
         else:
             old = ARCHIVE_SCHEMA.empty_table()
         con.register("old_day", old)
-        con.register("new_day", part.select(["person", "t", "x", "y", "z", "floor", "row"])
-                     .rename_columns(["person", "t", "x", "y", "z", "floor", "ord"]))
+        con.register(
+            "new_day",
+            part.select(["person", "t", "x", "y", "z", "floor", "row"]).rename_columns(
+                ["person", "t", "x", "y", "z", "floor", "ord"]
+            ),
+        )
         merged = con.sql(resources.sql("ingest_merge_day")).to_arrow_table()
         con.unregister("old_day")
         con.unregister("new_day")
@@ -593,19 +617,27 @@ def ingest_table(
         good = good.set_column(
             good.column_names.index("person"), "person", pc.take(mapped, encoded.indices)
         )
-        order = pc.sort_indices(good, sort_keys=[("person", "ascending"), ("t", "ascending"),
-                                                 ("row", "ascending")])
+        order = pc.sort_indices(
+            good, sort_keys=[("person", "ascending"), ("t", "ascending"), ("row", "ascending")]
+        )
         good = good.take(order)
         raw_person = raw_person.take(order)
         bad = speed_outliers(good, max_speed=settings.ingest.max_speed)
         if bad.any():
             flagged = good.filter(pa.array(bad))
-            for rec, pid in zip(flagged.to_pylist(), raw_person.filter(pa.array(bad)).to_pylist(),
-                                strict=True):
+            for rec, pid in zip(
+                flagged.to_pylist(), raw_person.filter(pa.array(bad)).to_pylist(), strict=True
+            ):
                 quarantine.append(
-                    {"row": rec["row"], "reason": "speed_outlier", "person": pid,
-                     "detail": f"implies more than {settings.ingest.max_speed:g} m/s",
-                     "values": json.dumps({"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]})}
+                    {
+                        "row": rec["row"],
+                        "reason": "speed_outlier",
+                        "person": pid,
+                        "detail": f"implies more than {settings.ingest.max_speed:g} m/s",
+                        "values": json.dumps(
+                            {"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]}
+                        ),
+                    }
                 )
             good = good.filter(pa.array(~bad))
     con = _connect()
@@ -615,9 +647,13 @@ def ingest_table(
         # Raw ids are gone already: these rows carry pseudonyms.
         for rec in already.to_pylist():
             quarantine.append(
-                {"row": rec["row"], "reason": "duplicate", "person": None,
-                 "detail": "(person, t) already archived; archived sighting kept",
-                 "values": json.dumps({"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]})}
+                {
+                    "row": rec["row"],
+                    "reason": "duplicate",
+                    "person": None,
+                    "detail": "(person, t) already archived; archived sighting kept",
+                    "values": json.dumps({"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]}),
+                }
             )
         accepted = good.num_rows - already.num_rows
     else:
@@ -678,8 +714,13 @@ def ingest_paths(
         if digest is not None:
             _append_manifest(
                 state,
-                {"file": str(p), "sha256": digest, "rows": result.rows_read,
-                 "accepted": accepted, "at": dt.datetime.now(dt.UTC).isoformat()},
+                {
+                    "file": str(p),
+                    "sha256": digest,
+                    "rows": result.rows_read,
+                    "accepted": accepted,
+                    "at": dt.datetime.now(dt.UTC).isoformat(),
+                },
             )
             done.add(digest)
     report.days = sorted(touched)

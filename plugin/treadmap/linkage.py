@@ -75,8 +75,10 @@ __all__ = [
     "epoch_diagram",
     "linear_count",
     "links_of_table",
+    "occupancy_of_table",
     "person_bit",
     "prepare_sightings",
+    "segments_of_table",
     "settle_ll",
     "sweep_max_vote",
     "threshold_cut",
@@ -808,6 +810,37 @@ def drop_speed_outliers(prepared: pa.Table, *, max_speed: float) -> pa.Table:
                      "x": prepared.column("x"), "y": prepared.column("y")})
     bad = speed_outliers(view, max_speed=max_speed)
     return prepared.filter(pa.array(~bad)) if bad.any() else prepared
+
+
+def occupancy_of_table(table: pa.Table, *, grid: Grid) -> pa.Table:
+    """The plain occupancy grid of a sightings table (paper Fig. 4; ``jobs/linkage_occupancy.sql``).
+
+    Returns ix, iy, sightings, z_sum, z_count per occupied cell, sorted by (ix, iy).
+    """
+    _check_params(grid, 0.0, None)
+    prepared = prepare_sightings(table)
+    con = _connect()
+    try:
+        con.register("prepared", prepared)
+        return _arrow(con, sql("linkage_occupancy"),
+                      {"ox": float(grid.ox), "oy": float(grid.oy), "cell": float(grid.cell)})
+    finally:
+        con.close()
+
+
+def segments_of_table(table: pa.Table, *, lt: float) -> pa.Table:
+    """LT segments of each person's track and their pair features (``jobs/linkage_segments.sql``).
+
+    A real gap of the anchor rule is a consecutive pair at least LT apart, so these are the
+    independent runs of the rule. Columns: person, seg, sightings, span_s, path_m, max_step_m.
+    """
+    prepared = prepare_sightings(table)
+    con = _connect()
+    try:
+        con.register("prepared", prepared)
+        return _arrow(con, sql("linkage_segments"), {"lt_us": _lt_us(lt)})
+    finally:
+        con.close()
 
 
 def _run_table(prepared: pa.Table, *, grid: Grid, lt: float, ll: float,

@@ -50,8 +50,14 @@ def votes_dir(state_dir: Path, day: str) -> Path:
 
 def _linkage_params(settings: Settings) -> dict[str, float]:
     lk = settings.linkage
-    return {"cell": lk.cell, "ox": lk.origin_x, "oy": lk.origin_y, "lt": lk.lt, "ll": lk.ll,
-            "max_speed": settings.ingest.max_speed}
+    return {
+        "cell": lk.cell,
+        "ox": lk.origin_x,
+        "oy": lk.origin_y,
+        "lt": lk.lt,
+        "ll": lk.ll,
+        "max_speed": settings.ingest.max_speed,
+    }
 
 
 def _fingerprint(path: Path) -> dict[str, int]:
@@ -80,8 +86,9 @@ def vote_days(settings: Settings) -> list[str]:
     base = settings.state / "votes"
     if not base.is_dir():
         return []
-    return sorted(p.name.removeprefix("day=") for p in base.glob("day=*")
-                  if (p / "meta.json").is_file())
+    return sorted(
+        p.name.removeprefix("day=") for p in base.glob("day=*") if (p / "meta.json").is_file()
+    )
 
 
 def compute_daily_votes(
@@ -121,8 +128,13 @@ def compute_daily_votes(
         ingest._write_atomic_parquet(edges, out / "edges.parquet")
         ingest._write_atomic_parquet(cells, out / "cells.parquet")
         n = int(sum(cells["sightings"].to_pylist())) if cells.num_rows else 0
-        meta = {"day": day, "source": fp, "params": _linkage_params(settings), "sightings": n,
-                "edges": edges.num_rows}
+        meta = {
+            "day": day,
+            "source": fp,
+            "params": _linkage_params(settings),
+            "sightings": n,
+            "edges": edges.num_rows,
+        }
         tmp = out / ".meta.json.tmp"
         tmp.write_text(json.dumps(meta, sort_keys=True))
         os.replace(tmp, out / "meta.json")  # written last: marks the day complete
@@ -160,7 +172,10 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
     edge_files = [votes_dir(settings.state, d) / "edges.parquet" for d in window]
     cell_files = [votes_dir(settings.state, d) / "cells.parquet" for d in window]
     ld = linkage.epoch_diagram(
-        edge_files, cell_files, grid=settings.linkage.grid, keep=settings.linkage.keep,
+        edge_files,
+        cell_files,
+        grid=settings.linkage.grid,
+        keep=settings.linkage.keep,
         min_persons=settings.privacy.min_persons,
     )
     return topology.build_topology(ld, settings=settings.topology)
@@ -174,7 +189,11 @@ def _apply_decisions(settings: Settings, topo: Topology) -> list[str]:
     if not hasattr(operators, "apply_stored_decisions"):
         return []
     topo_new, report = operators.apply_stored_decisions(settings, topo)
-    topo.regions, topo.doorways, topo.objects = topo_new.regions, topo_new.doorways, topo_new.objects
+    topo.regions, topo.doorways, topo.objects = (
+        topo_new.regions,
+        topo_new.doorways,
+        topo_new.objects,
+    )
     return [str(r) for r in report]
 
 
@@ -196,8 +215,9 @@ def publish_pending(settings: Settings, result: RefreshResult) -> None:
         try:
             for rec in pending:
                 topo = state.load_epoch(con, rec.epoch)
-                client.publish(topo, epoch=rec.epoch, valid_from=rec.valid_from,
-                               valid_to=rec.valid_to)
+                client.publish(
+                    topo, epoch=rec.epoch, valid_from=rec.valid_from, valid_to=rec.valid_to
+                )
                 state.mark_published(con, rec.epoch, rec.digest)
         except GraphError as exc:
             result.pending = [e.epoch for e in state.epochs(con) if not e.published]
@@ -231,7 +251,8 @@ def refresh(
     days, sightings, problems = compute_daily_votes(settings, progress=progress)
     result.days_processed, result.sightings, result.problems = days, sightings, problems
     window = epoch_window(
-        vote_days(settings), until=until,
+        vote_days(settings),
+        until=until,
         epoch_days=epoch_days if epoch_days is not None else settings.linkage.epoch_days,
     )
     if not window:
@@ -245,8 +266,14 @@ def refresh(
     result.valid_from, result.valid_to = window[0], window[-1]
     result.epoch = epoch_id(window[0], window[-1])
     result.days_in_epoch = window
-    topo.meta.update({"epoch": result.epoch, "valid_from": window[0], "valid_to": window[-1],
-                      "days": len(window)})
+    topo.meta.update(
+        {
+            "epoch": result.epoch,
+            "valid_from": window[0],
+            "valid_to": window[-1],
+            "days": len(window),
+        }
+    )
     result.problems.extend(_apply_decisions(settings, topo))
     with state.connect(settings.state) as con:
         before = {e.epoch: e.digest for e in state.epochs(con)}
@@ -254,8 +281,12 @@ def refresh(
             con, topo, epoch=result.epoch, valid_from=window[0], valid_to=window[-1]
         )
     result.changed = before.get(result.epoch) != result.digest
-    result.counts = {"regions": len(topo.regions), "doorways": len(topo.doorways),
-                     "objects": len(topo.objects), "waypoints": len(topo.waypoints)}
+    result.counts = {
+        "regions": len(topo.regions),
+        "doorways": len(topo.doorways),
+        "objects": len(topo.objects),
+        "waypoints": len(topo.waypoints),
+    }
     if progress:
         progress("topology", 1, 1)
     if publish:
@@ -272,8 +303,12 @@ def load_topology(settings: Settings, epoch: str | None = None) -> Topology:
 def summary(result: RefreshResult) -> dict[str, Any]:
     """A JSON-ready one-line summary of *result*."""
     return {
-        "epoch": result.epoch, "days_processed": len(result.days_processed),
-        "days_in_epoch": len(result.days_in_epoch), "sightings": result.sightings,
-        **result.counts, "published": result.published, "pending": result.pending,
+        "epoch": result.epoch,
+        "days_processed": len(result.days_processed),
+        "days_in_epoch": len(result.days_in_epoch),
+        "sightings": result.sightings,
+        **result.counts,
+        "published": result.published,
+        "pending": result.pending,
         "problems": len(result.problems),
     }

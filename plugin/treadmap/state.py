@@ -67,33 +67,59 @@ def topology_to_dict(topo: Topology) -> dict[str, Any]:
     """A JSON-ready, deterministic rendering of *topo* (geometry as WKT, 6 decimals)."""
     return {
         "regions": [
-            {"id": r.id, "wkt": wkt.dumps(r.polygon, rounding_precision=6), "area_m2": _r(r.area_m2),
-             "kind": r.kind, "label": r.label, "confidence": _r(r.confidence),
-             "stats": {k: _r(v) for k, v in sorted(r.stats.items())}}
+            {
+                "id": r.id,
+                "wkt": wkt.dumps(r.polygon, rounding_precision=6),
+                "area_m2": _r(r.area_m2),
+                "kind": r.kind,
+                "label": r.label,
+                "confidence": _r(r.confidence),
+                "stats": {k: _r(v) for k, v in sorted(r.stats.items())},
+            }
             for r in sorted(topo.regions, key=lambda r: r.id)
         ],
         "doorways": [
-            {"id": d.id, "wkt": wkt.dumps(d.line, rounding_precision=6), "width_m": _r(d.width_m),
-             "clearance_m": _r(d.clearance_m), "connects": list(d.connects),
-             "confidence": _r(d.confidence), "flow": _r(d.flow)}
+            {
+                "id": d.id,
+                "wkt": wkt.dumps(d.line, rounding_precision=6),
+                "width_m": _r(d.width_m),
+                "clearance_m": _r(d.clearance_m),
+                "connects": list(d.connects),
+                "confidence": _r(d.confidence),
+                "flow": _r(d.flow),
+            }
             for d in sorted(topo.doorways, key=lambda d: d.id)
         ],
         "objects": [
-            {"id": o.id, "wkt": wkt.dumps(o.polygon, rounding_precision=6), "kind": o.kind,
-             "size_m": [_r(v) for v in o.size_m], "orientation_deg": _r(o.orientation_deg),
-             "region": o.region,
-             "mean_height_m": None if o.mean_height_m is None else _r(o.mean_height_m)}
+            {
+                "id": o.id,
+                "wkt": wkt.dumps(o.polygon, rounding_precision=6),
+                "kind": o.kind,
+                "size_m": [_r(v) for v in o.size_m],
+                "orientation_deg": _r(o.orientation_deg),
+                "region": o.region,
+                "mean_height_m": None if o.mean_height_m is None else _r(o.mean_height_m),
+            }
             for o in sorted(topo.objects, key=lambda o: o.id)
         ],
         "waypoints": [
-            {"id": w.id, "x": _r(w.x), "y": _r(w.y), "clearance_m": _r(w.clearance_m),
-             "region": w.region}
+            {
+                "id": w.id,
+                "x": _r(w.x),
+                "y": _r(w.y),
+                "clearance_m": _r(w.clearance_m),
+                "region": w.region,
+            }
             for w in sorted(topo.waypoints, key=lambda w: w.id)
         ],
         "paths": [
-            {"source": p.source, "target": p.target, "length_m": _r(p.length_m),
-             "min_clearance_m": _r(p.min_clearance_m),
-             "coords": [[_r(x), _r(y)] for x, y in p.coords]}
+            {
+                "source": p.source,
+                "target": p.target,
+                "length_m": _r(p.length_m),
+                "min_clearance_m": _r(p.min_clearance_m),
+                "coords": [[_r(x), _r(y)] for x, y in p.coords],
+            }
             for p in sorted(topo.paths, key=lambda p: (p.source, p.target, p.length_m))
         ],
         "meta": {k: v for k, v in sorted(topo.meta.items()) if _jsonable(v)},
@@ -112,32 +138,55 @@ def topology_from_dict(data: dict[str, Any]) -> Topology:
     """Inverse of :func:`topology_to_dict`."""
     return Topology(
         regions=[
-            Region(id=r["id"], polygon=wkt.loads(r["wkt"]), area_m2=r["area_m2"], kind=r["kind"],
-                   label=r["label"], confidence=r.get("confidence", 1.0), stats=r.get("stats", {}))
+            Region(
+                id=r["id"],
+                polygon=wkt.loads(r["wkt"]),
+                area_m2=r["area_m2"],
+                kind=r["kind"],
+                label=r["label"],
+                confidence=r.get("confidence", 1.0),
+                stats=r.get("stats", {}),
+            )
             for r in data["regions"]
         ],
         doorways=[
-            Doorway(id=d["id"], line=_as_line(wkt.loads(d["wkt"])), width_m=d["width_m"],
-                    clearance_m=d["clearance_m"], connects=(d["connects"][0], d["connects"][1]),
-                    confidence=d.get("confidence", 1.0), flow=d.get("flow", 0.0))
+            Doorway(
+                id=d["id"],
+                line=_as_line(wkt.loads(d["wkt"])),
+                width_m=d["width_m"],
+                clearance_m=d["clearance_m"],
+                connects=(d["connects"][0], d["connects"][1]),
+                confidence=d.get("confidence", 1.0),
+                flow=d.get("flow", 0.0),
+            )
             for d in data["doorways"]
         ],
         objects=[
-            SpaceObject(id=o["id"], polygon=wkt.loads(o["wkt"]), kind=o["kind"],
-                        size_m=(o["size_m"][0], o["size_m"][1]),
-                        orientation_deg=o["orientation_deg"], region=o.get("region"),
-                        mean_height_m=o.get("mean_height_m"))
+            SpaceObject(
+                id=o["id"],
+                polygon=wkt.loads(o["wkt"]),
+                kind=o["kind"],
+                size_m=(o["size_m"][0], o["size_m"][1]),
+                orientation_deg=o["orientation_deg"],
+                region=o.get("region"),
+                mean_height_m=o.get("mean_height_m"),
+            )
             for o in data["objects"]
         ],
         waypoints=[
-            Waypoint(id=w["id"], x=w["x"], y=w["y"], clearance_m=w["clearance_m"],
-                     region=w.get("region"))
+            Waypoint(
+                id=w["id"], x=w["x"], y=w["y"], clearance_m=w["clearance_m"], region=w.get("region")
+            )
             for w in data["waypoints"]
         ],
         paths=[
-            BackbonePath(source=p["source"], target=p["target"], length_m=p["length_m"],
-                         min_clearance_m=p["min_clearance_m"],
-                         coords=[(c[0], c[1]) for c in p.get("coords", [])])
+            BackbonePath(
+                source=p["source"],
+                target=p["target"],
+                length_m=p["length_m"],
+                min_clearance_m=p["min_clearance_m"],
+                coords=[(c[0], c[1]) for c in p.get("coords", [])],
+            )
             for p in data["paths"]
         ],
         meta=dict(data.get("meta", {})),
@@ -187,39 +236,61 @@ def save_epoch(
     dig = digest(text)
     con.execute("BEGIN TRANSACTION")
     try:
-        row = con.execute(
-            resources.statement("state", "epoch_digest"), {"epoch": epoch}
-        ).fetchone()
+        row = con.execute(resources.statement("state", "epoch_digest"), {"epoch": epoch}).fetchone()
         if row is not None and row[0] == dig:
             con.execute("COMMIT")
             return dig
         params = {"epoch": epoch}
-        for name in ("delete_epoch_regions", "delete_epoch_doorways",
-                     "delete_epoch_objects", "delete_epoch"):
+        for name in (
+            "delete_epoch_regions",
+            "delete_epoch_doorways",
+            "delete_epoch_objects",
+            "delete_epoch",
+        ):
             con.execute(resources.statement("state", name), params)
         con.execute(
             resources.statement("state", "insert_epoch"),
-            {"epoch": epoch, "valid_from": valid_from, "valid_to": valid_to, "digest": dig,
-             "topology": text},
+            {
+                "epoch": epoch,
+                "valid_from": valid_from,
+                "valid_to": valid_to,
+                "digest": dig,
+                "topology": text,
+            },
         )
         data = json.loads(text)
         if data["regions"]:
             con.executemany(
                 resources.statement("state", "insert_region"),
-                [[epoch, r["id"], r["kind"], r["label"], r["area_m2"], r["wkt"]]
-                 for r in data["regions"]],
+                [
+                    [epoch, r["id"], r["kind"], r["label"], r["area_m2"], r["wkt"]]
+                    for r in data["regions"]
+                ],
             )
         if data["doorways"]:
             con.executemany(
                 resources.statement("state", "insert_doorway"),
-                [[epoch, d["id"], d["connects"][0], d["connects"][1], d["width_m"],
-                  d["clearance_m"], d["confidence"], d["wkt"]] for d in data["doorways"]],
+                [
+                    [
+                        epoch,
+                        d["id"],
+                        d["connects"][0],
+                        d["connects"][1],
+                        d["width_m"],
+                        d["clearance_m"],
+                        d["confidence"],
+                        d["wkt"],
+                    ]
+                    for d in data["doorways"]
+                ],
             )
         if data["objects"]:
             con.executemany(
                 resources.statement("state", "insert_object"),
-                [[epoch, o["id"], o["kind"], o["size_m"][0], o["size_m"][1], o["wkt"]]
-                 for o in data["objects"]],
+                [
+                    [epoch, o["id"], o["kind"], o["size_m"][0], o["size_m"][1], o["wkt"]]
+                    for o in data["objects"]
+                ],
             )
         con.execute("COMMIT")
     except BaseException:
@@ -236,8 +307,9 @@ def mark_published(con: duckdb.DuckDBPyConnection, epoch: str, digest_: str) -> 
 def epochs(con: duckdb.DuckDBPyConnection) -> list[EpochRecord]:
     """All stored epochs, oldest first."""
     rows = con.execute(resources.statement("state", "list_epochs")).fetchall()
-    return [EpochRecord(str(r[0]), str(r[1]), str(r[2]), str(r[3]), bool(r[4]), str(r[5]))
-            for r in rows]
+    return [
+        EpochRecord(str(r[0]), str(r[1]), str(r[2]), str(r[3]), bool(r[4]), str(r[5])) for r in rows
+    ]
 
 
 def load_epoch(con: duckdb.DuckDBPyConnection, epoch: str | None = None) -> Topology:
@@ -245,7 +317,9 @@ def load_epoch(con: duckdb.DuckDBPyConnection, epoch: str | None = None) -> Topo
     if epoch is None:
         row = con.execute(resources.statement("state", "latest_topology")).fetchone()
     else:
-        row = con.execute(resources.statement("state", "epoch_topology"), {"epoch": epoch}).fetchone()
+        row = con.execute(
+            resources.statement("state", "epoch_topology"), {"epoch": epoch}
+        ).fetchone()
     if row is None:
         what = f"epoch {epoch!r}" if epoch else "any epoch"
         raise ArchiveError(f"the state holds no {what}; run `treadmap refresh` first")

@@ -23,7 +23,8 @@ app = typer.Typer(
     name="treadmap",
     help=(
         "Discover a building's rooms, doorways and objects from personnel sightings "
-        "(Harle & Hopper, PerCom 2003).\n\nExample: treadmap ingest sightings.csv && treadmap refresh"
+        "(Harle & Hopper, PerCom 2003).\n\n"
+        "Example: treadmap ingest sightings.csv && treadmap refresh"
     ),
     no_args_is_help=True,
     pretty_exceptions_enable=False,

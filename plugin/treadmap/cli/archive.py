@@ -17,8 +17,14 @@ console = Console()
 
 
 def _progress() -> tuple[Progress, object]:
-    bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                   TimeElapsedColumn(), console=console, transient=True)
+    bar = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
     tasks: dict[str, TaskID] = {}
 
     def update(stage: str, done: int, total: int) -> None:
@@ -31,10 +37,15 @@ def _progress() -> tuple[Progress, object]:
 
 def ingest(
     ctx: typer.Context,
-    paths: Annotated[list[Path], typer.Argument(help="Sightings files (CSV, Parquet, JSON Lines).")],
+    paths: Annotated[
+        list[Path], typer.Argument(help="Sightings files (CSV, Parquet, JSON Lines).")
+    ],
     fmt: Annotated[
         str | None,
-        typer.Option("--format", help="csv|parquet|jsonl, or a real data set: juelich|edinburgh|thor|ms-indoor."),
+        typer.Option(
+            "--format",
+            help="csv|parquet|jsonl, or a real data set: juelich|edinburgh|thor|ms-indoor.",
+        ),
     ] = None,
 ) -> None:
     """Archive sightings: validate, quarantine bad rows, pseudonymise, partition by UTC day.
@@ -47,14 +58,17 @@ def ingest(
     settings = settings_of(ctx)
     contract = {"csv", "parquet", "jsonl"}
     report = ingest_paths(
-        settings, paths,
+        settings,
+        paths,
         fmt=fmt if fmt in contract else None,
         dataset=fmt if fmt is not None and fmt not in contract else None,
     )
-    for file, message in report.failed_files.items():
+    for message in report.failed_files.values():
         console.print(f"[red]error:[/] {message}", highlight=False)
     for file in report.skipped_files:
-        console.print(f"{file}: already ingested (identical content), nothing added", highlight=False)
+        console.print(
+            f"{file}: already ingested (identical content), nothing added", highlight=False
+        )
     console.print(
         f"read {report.rows_read} rows from {report.files} file(s); archived {report.accepted} "
         f"sightings into {len(report.days)} day(s) under {settings.state / 'archive'}",
@@ -95,9 +109,15 @@ def quarantine(
 
 def refresh(
     ctx: typer.Context,
-    epoch_days: Annotated[int | None, typer.Option("--epoch-days", help="Epoch window W in days.")] = None,
-    until: Annotated[str | None, typer.Option("--until", help="Last day of the window (YYYY-MM-DD).")] = None,
-    no_publish: Annotated[bool, typer.Option("--no-publish", help="Do not publish to Neo4j.")] = False,
+    epoch_days: Annotated[
+        int | None, typer.Option("--epoch-days", help="Epoch window W in days.")
+    ] = None,
+    until: Annotated[
+        str | None, typer.Option("--until", help="Last day of the window (YYYY-MM-DD).")
+    ] = None,
+    no_publish: Annotated[
+        bool, typer.Option("--no-publish", help="Do not publish to Neo4j.")
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Run the nightly job now: daily votes → epoch → topology → (publish).
@@ -111,7 +131,10 @@ def refresh(
     bar, update = _progress()
     with bar:
         result = pipeline.refresh(
-            settings, until=until, epoch_days=epoch_days, publish=not no_publish,
+            settings,
+            until=until,
+            epoch_days=epoch_days,
+            publish=not no_publish,
             progress=update,  # type: ignore[arg-type]
         )
     for problem in result.problems:
@@ -126,8 +149,11 @@ def refresh(
             f"{len(result.days_processed)} newly voted ({result.sightings} sightings); "
             f"{c.get('regions', 0)} regions, {c.get('doorways', 0)} doorways, "
             f"{c.get('objects', 0)} objects; "
-            + ("published" if result.published else
-               ("not published (--no-publish)" if no_publish else "publish pending")),
+            + (
+                "published"
+                if result.published
+                else ("not published (--no-publish)" if no_publish else "publish pending")
+            ),
             highlight=False,
         )
 
@@ -148,8 +174,16 @@ def demo(
     from treadmap import demo as demo_mod
     from treadmap.cli import settings_of
 
-    demo_mod.run_demo(settings_of(ctx), out=out, people=people, hours=hours, days=days,
-                      seed=seed, graph=not no_graph, console=console)
+    demo_mod.run_demo(
+        settings_of(ctx),
+        out=out,
+        people=people,
+        hours=hours,
+        days=days,
+        seed=seed,
+        graph=not no_graph,
+        console=console,
+    )
 
 
 def register(app: typer.Typer) -> None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
-from scipy.signal import find_peaks
+import numpy.typing as npt
 from skimage.draw import line as draw_line
 
 from treadmap.topology.skeleton import Skeleton
@@ -78,42 +78,105 @@ def _second_obstacle(free: BoolArray, p: tuple[int, int], q1: tuple[int, int],
     return int(js[k]), int(is_[k])
 
 
+def _pixel_graph(pixels: npt.NDArray[np.int64], nx_: int) -> tuple[npt.NDArray[np.int64],
+                                                                     npt.NDArray[np.int64]]:
+    """8-neighbour adjacency (both directions) among *pixels* (sorted flat indices)."""
+    pj, pi = np.divmod(pixels, nx_)
+    src: list[npt.NDArray[np.int64]] = []
+    dst: list[npt.NDArray[np.int64]] = []
+    for dj, di in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        q = (pj + dj) * nx_ + (pi + di)
+        ok = (pi + di >= 0) & (pi + di < nx_)
+        pos = np.searchsorted(pixels, q)
+        pos = np.minimum(pos, len(pixels) - 1)
+        hit = ok & (pixels[pos] == q)
+        a = np.flatnonzero(hit)
+        b = pos[hit]
+        src += [a, b]
+        dst += [b, a]
+    return np.concatenate(src), np.concatenate(dst)
+
+
+def _side_maxima(start: int, nbrs: list[list[int]], c: npt.NDArray[np.float64],
+                 steps: int) -> list[float]:
+    """Largest clearance reachable from *start* within *steps* along each skeleton branch."""
+    out = []
+    for first in nbrs[start]:
+        seen = {start, first}
+        frontier = [first]
+        best = float(c[first])
+        for _ in range(steps):
+            nxt = []
+            for a in frontier:
+                for b in nbrs[a]:
+                    if b not in seen:
+                        seen.add(b)
+                        nxt.append(b)
+                        best = max(best, float(c[b]))
+            frontier = nxt
+            if not frontier:
+                break
+        out.append(best)
+    return out
+
+
 def critical_points(
     g: nx.MultiGraph, skel: Skeleton, free: BoolArray, res: float, *, max_clearance: float,
-    min_prominence: float | None = None,
+    window: float | None = None, reach: float | None = None, min_rise: float | None = None,
 ) -> list[CriticalPoint]:
-    """Local clearance minima along every skeleton edge, at most *max_clearance* (metres).
+    """Local clearance minima along the skeleton, at most *max_clearance* metres (Fig. 3, 11).
 
-    A minimum must be lower than the skeleton on both sides by at least *min_prominence*
-    (default: two pixels) before the skeleton drops lower again (the prominence of
-    :func:`scipy.signal.find_peaks`), so flat corridors do not give a point per pixel. Minima at
-    an edge's end pixels (junctions, end points) are not critical points.
+    The skeleton used is the graph after one prune, so spurs running into corners (whose clearance
+    falls to zero) do not mask the bottleneck they branch from. A skeleton pixel is a critical
+    point when no skeleton pixel within *window* metres along the skeleton (default: the largest
+    clearance of interest, ``max_clearance``) is lower, and when on both sides the skeleton rises
+    by at least *min_rise* (default two pixels) within *reach* metres (default ``4 ·
+    max_clearance``) — so a flat corridor does not give a point per pixel.
     """
-    prom = 2.0 * res if min_prominence is None else min_prominence
+    from treadmap.topology.graph import prune
+
+    win = max_clearance if window is None else window
+    far = 4.0 * max_clearance if reach is None else reach
+    rise = 2.0 * res if min_rise is None else min_rise
     ny, nx_ = free.shape
-    clear = skel.clearance.ravel()
+    pruned = prune(g)
+    parts = [d["pixels"] for _, _, d in pruned.edges(data=True)]
+    if not parts:
+        return []
+    pixels = np.unique(np.concatenate(parts))
+    c = skel.clearance.ravel()[pixels]
+    src, dst = _pixel_graph(pixels, nx_)
+    # geodesic minimum filter along the skeleton
+    m = c.copy()
+    for _ in range(max(1, int(np.ceil(win / res)))):
+        m2 = m.copy()
+        np.minimum.at(m2, src, m[dst])
+        m = m2
+    deg = np.bincount(src, minlength=len(pixels))
+    cand = np.flatnonzero((c <= m + 1e-9) & (c <= max_clearance) & (deg == 2))
+    if len(cand) == 0:
+        return []
+    nbrs: list[list[int]] = [[] for _ in range(len(pixels))]
+    for a, b in zip(src.tolist(), dst.tolist(), strict=True):
+        nbrs[a].append(b)
+    steps = int(np.ceil(far / res))
     out: list[CriticalPoint] = []
-    for u, v, k, d in sorted(g.edges(keys=True, data=True), key=lambda e: (e[0], e[1], e[2])):
-        pix = d["pixels"]
-        if len(pix) < 3:
+    for k in cand.tolist():
+        sides = _side_maxima(k, nbrs, c, steps)
+        if len(sides) != 2:
             continue
-        c = clear[pix]
-        # round to suppress float noise in plateaus so the plateau centre is found
-        neg = -np.round(c / res, 6)
-        peaks, props = find_peaks(neg, prominence=prom / res, plateau_size=1)
-        for pk, pr in zip(peaks.tolist(), props["prominences"].tolist(), strict=True):
-            cp = float(c[pk])
-            if cp > max_clearance:
-                continue
-            j, i = divmod(int(pix[pk]), nx_)
-            q1 = (int(skel.nearest[0, j, i]), int(skel.nearest[1, j, i]))
-            radius = int(np.ceil(3.0 * np.hypot(q1[0] - j, q1[1] - i))) + 3
-            q2 = _second_obstacle(free, (j, i), q1, radius)
-            if q2 is None:
-                continue
-            width = float(np.hypot(q1[0] - q2[0], q1[1] - q2[1]) * res)
-            out.append(CriticalPoint(p=(j, i), q1=q1, q2=q2, clearance=cp, width=width,
-                                     prominence=float(pr) * res, edge=(u, v, k)))
+        prom = min(sides) - float(c[k])
+        if prom < rise:
+            continue
+        j, i = divmod(int(pixels[k]), nx_)
+        q1 = (int(skel.nearest[0, j, i]), int(skel.nearest[1, j, i]))
+        radius = int(np.ceil(3.0 * np.hypot(q1[0] - j, q1[1] - i))) + 3
+        q2 = _second_obstacle(free, (j, i), q1, radius)
+        if q2 is None:
+            continue
+        width = float(np.hypot(q1[0] - q2[0], q1[1] - q2[1]) * res)
+        out.append(CriticalPoint(p=(j, i), q1=q1, q2=q2, clearance=float(c[k]), width=width,
+                                 prominence=prom, edge=(-1, -1, -1)))
     return out
 
 
