@@ -28,3 +28,19 @@ ON CONFLICT (id) DO NOTHING;
 -- name: changes_get
 -- Alerted change events, oldest first; all of them when the epoch parameter is NULL.
 SELECT event FROM changes WHERE (CAST(? AS VARCHAR) IS NULL OR epoch = ?) ORDER BY recorded_at, id;
+
+-- name: changes_all
+-- Every alerted change with its id, oldest first (the plugin delivers the ones it has not seen).
+SELECT id, event FROM changes ORDER BY recorded_at, id;
+
+-- name: changes_undelivered
+SELECT id, event FROM changes WHERE NOT delivered ORDER BY recorded_at, id;
+
+-- name: changes_mark_delivered
+UPDATE changes SET delivered = true WHERE id = ?;
+
+-- name: changes_ungraphed
+SELECT id, event FROM changes WHERE NOT graphed ORDER BY recorded_at, id;
+
+-- name: changes_mark_graphed
+UPDATE changes SET graphed = true WHERE id = ?;

@@ -3,7 +3,7 @@
 //   (:Change)-[:SINCE_EPOCH]->(:Epoch {id: previousEpoch})  the epoch it was measured against
 // Parameters: $rows, a list of maps {id, type, epoch, previousEpoch, message, subjects (JSON),
 //   x, y (metres, may be null), detail (JSON)}. Rows whose epoch is not published are skipped.
-// Idempotent: MERGE by change id. Returns the number of Change nodes written.
+// Idempotent: MERGE by change id. Returns the ids of the Change nodes written.
 UNWIND $rows AS row
 MATCH (e:Epoch {id: row.epoch})
 OPTIONAL MATCH (p:Epoch {id: row.previousEpoch})
@@ -17,4 +17,4 @@ SET c.type = row.type,
     c.position = CASE WHEN row.x IS NULL THEN null ELSE point({x: row.x, y: row.y}) END
 MERGE (c)-[:IN_EPOCH]->(e)
 FOREACH (_ IN CASE WHEN p IS NULL THEN [] ELSE [1] END | MERGE (c)-[:SINCE_EPOCH]->(p))
-RETURN count(c) AS written
+RETURN collect(c.id) AS written

@@ -20,5 +20,7 @@ CREATE TABLE IF NOT EXISTS changes (
     epoch           VARCHAR NOT NULL,
     previous_epoch  VARCHAR,              -- NULL for operational alerts
     event           VARCHAR NOT NULL,     -- the alert object as JSON
-    recorded_at     TIMESTAMPTZ NOT NULL DEFAULT current_timestamp
+    recorded_at     TIMESTAMPTZ NOT NULL DEFAULT current_timestamp,
+    delivered       BOOLEAN NOT NULL DEFAULT false,  -- handed to the alert sinks
+    graphed         BOOLEAN NOT NULL DEFAULT false   -- written as a (:Change) node
 );

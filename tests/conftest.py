@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ["neo4j_fixture"]
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(__import__("os").environ.get("TREADMAP_SHARED_DATA", ROOT.parent / "shared" / "data"))
 

@@ -59,7 +59,10 @@ def ref_links(rows: list[Row], lt_us: int, ll: float) -> list[tuple[Row, Row]]:
     return links
 
 
-def ref_edges(a: tuple[float, float], b: tuple[float, float], grid: Grid) -> list[tuple[int, int, int]]:
+Edge = tuple[int, int, int]
+
+
+def ref_edges(a: tuple[float, float], b: tuple[float, float], grid: Grid) -> list[Edge]:
     """Cell edges crossed by segment a→b: every grid-line crossing, sorted by exact parameter."""
     ua, va = (a[0] - grid.ox) / grid.cell, (a[1] - grid.oy) / grid.cell
     ub, vb = (b[0] - grid.ox) / grid.cell, (b[1] - grid.oy) / grid.cell
@@ -89,9 +92,10 @@ def ref_edges(a: tuple[float, float], b: tuple[float, float], grid: Grid) -> lis
     return out
 
 
-def ref_votes(rows: list[Row], grid: Grid, lt_us: int, ll: float) -> dict[tuple[int, int, int], tuple[int, int]]:
-    votes: dict[tuple[int, int, int], int] = defaultdict(int)
-    persons: dict[tuple[int, int, int], set[str]] = defaultdict(set)
+def ref_votes(rows: list[Row], grid: Grid, lt_us: int, ll: float) -> dict[Edge, tuple[int, int]]:
+    """Votes and distinct persons per edge."""
+    votes: dict[Edge, int] = defaultdict(int)
+    persons: dict[Edge, set[str]] = defaultdict(set)
     for a, b in ref_links(rows, lt_us, ll):
         for e in ref_edges((a[2], a[3]), (b[2], b[3]), grid):
             votes[e] += 1
@@ -99,8 +103,9 @@ def ref_votes(rows: list[Row], grid: Grid, lt_us: int, ll: float) -> dict[tuple[
     return {e: (v, len(persons[e])) for e, v in votes.items()}
 
 
-def ref_pmask(rows: list[Row], grid: Grid, lt_us: int, ll: float) -> dict[tuple[int, int, int], int]:
-    masks: dict[tuple[int, int, int], int] = defaultdict(int)
+def ref_pmask(rows: list[Row], grid: Grid, lt_us: int, ll: float) -> dict[Edge, int]:
+    """OR of ``1 << person_bit`` per edge, as a signed int64."""
+    masks: dict[Edge, int] = defaultdict(int)
     for a, b in ref_links(rows, lt_us, ll):
         for e in ref_edges((a[2], a[3]), (b[2], b[3]), grid):
             masks[e] |= 1 << linkage.person_bit(a[0])
@@ -182,14 +187,16 @@ def scenarios(draw: st.DrawFn) -> tuple[Grid, float, float, list[Row]]:
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios(), st.sampled_from([None, 1, 3, 7]))
-def test_kernel_equals_reference(case: tuple[Grid, float, float, list[Row]], batch: int | None) -> None:
+def test_kernel_equals_reference(case: tuple[Grid, float, float, list[Row]],
+                                 batch: int | None) -> None:
     grid, lt, ll, rows = case
     lt_us = round(lt * 1e6)
     prepared = ref_prepare(rows)
     edges, cells, acc = kernel_votes(rows, grid, lt, ll, batch)
     assert as_dict(edges) == ref_votes(prepared, grid, lt_us, ll)
     d = edges.to_pydict()
-    masks = {(a, b, c): m for a, b, c, m in zip(d["ix"], d["iy"], d["dir"], d["pmask"], strict=True)}
+    masks = {(a, b, c): m
+             for a, b, c, m in zip(d["ix"], d["iy"], d["dir"], d["pmask"], strict=True)}
     assert masks == ref_pmask(prepared, grid, lt_us, ll)
     c = cells.to_pydict()
     assert dict(zip(zip(c["ix"], c["iy"], strict=True), c["sightings"], strict=True)) == ref_cells(
@@ -411,3 +418,94 @@ def test_day_votes_streams_parquet_like_table(tmp_path: Path) -> None:
     assert e1.schema == linkage.EDGE_SCHEMA and c1.schema == linkage.CELL_SCHEMA
     with pytest.raises(InputError, match="not found"):
         linkage.day_votes(tmp_path / "nope.parquet", grid=Grid(0.3), lt=5, ll=0.4)
+
+
+# ------------------------------------------------------------------------------------------
+# Threshold, epochs and the person sketch
+# ------------------------------------------------------------------------------------------
+
+
+def test_threshold_cut_examples() -> None:
+    assert linkage.threshold_cut(np.array([5, 1, 3, 3, 0]), 0.6) == 3  # E = 4, edge ceil(2.4) = 3
+    v = np.arange(1, 11)
+    assert linkage.threshold_cut(v, 0.7) == 4  # edge 7 of 10 (0.7·10 is exactly 7)
+    assert linkage.threshold_cut(v, 0.1) == 10
+    assert linkage.threshold_cut(v, 1.0) == 1
+    assert linkage.threshold_cut(np.zeros(3, np.int64), 0.6) == 0
+    with pytest.raises(ConfigError):
+        linkage.threshold_cut(v, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 9), min_size=1, max_size=40),
+       st.sampled_from([0.1, 0.25, 0.3, 0.5, 0.6, 0.7, 0.9, 1.0]),
+       st.integers(1, 3))
+def test_sql_threshold_equals_rule(votes: list[int], keep: float, min_persons: int) -> None:
+    n = len(votes)
+    persons = [(k % 3) + 1 for k in range(n)]
+    edges = pa.table({"ix": pa.array(range(n), pa.int32()), "iy": pa.array([0] * n, pa.int32()),
+                      "dir": pa.array([0] * n, pa.int8()), "votes": pa.array(votes, pa.int64()),
+                      "persons": pa.array(persons, pa.int64())})
+    ld = linkage.diagram_of_tables(edges, linkage.CELL_SCHEMA.empty_table(), grid=Grid(0.3),
+                                   keep=keep, min_persons=min_persons)
+    kept = [v for v, p in zip(votes, persons, strict=True) if p >= min_persons]
+    cut = linkage.threshold_cut(np.array(kept, np.int64), keep)
+    assert ld.votes.tolist() == kept
+    assert ld.linked.tolist() == [v >= cut for v in kept]
+    # and the rule from its definition: E sorted descending, edge number ceil(p·E)
+    if kept:
+        k = math.ceil(Fraction(str(keep)) * len(kept))
+        assert cut == sorted(kept, reverse=True)[k - 1]
+
+
+def _day(tmp_path: Path, name: str, rows: list[Row]) -> tuple[Path, Path]:
+    src = tmp_path / f"{name}.parquet"
+    pq.write_table(table_of(ref_prepare(rows), [1.0] * len(rows)), src)
+    e, c = linkage.day_votes(src, grid=Grid(0.3), lt=5, ll=0.4)
+    pq.write_table(e, tmp_path / f"{name}-edges.parquet")
+    pq.write_table(c, tmp_path / f"{name}-cells.parquet")
+    return tmp_path / f"{name}-edges.parquet", tmp_path / f"{name}-cells.parquet"
+
+
+def _walk(person: str, t0: int, x0: float, x1: float) -> list[Row]:
+    n = 6
+    return [(person, t0 + k * 1_000_000, x0 + (x1 - x0) * k / (n - 1), 0.1) for k in range(n)]
+
+
+def test_epoch_sums_days_and_estimates_persons(tmp_path: Path) -> None:
+    # day 1: alice walks 0→3 m; day 2: alice again and bob (another sketch bit) 0→1.5 m
+    a, b = "alice", "bob"
+    assert linkage.person_bit(a) != linkage.person_bit(b)
+    d1 = _day(tmp_path, "d1", _walk(a, 0, 0.05, 3.05))
+    d2 = _day(tmp_path, "d2", _walk(a, 0, 0.05, 3.05) + _walk(b, 0, 0.05, 1.55))
+    ld = linkage.epoch_diagram([d1[0], d2[0]], [d1[1], d2[1]], grid=Grid(0.3), keep=1.0)
+    got = {(int(i), int(j)): (int(v), int(p)) for i, j, v, p in
+           zip(ld.ix, ld.iy, ld.votes, ld.persons, strict=True)}
+    assert got[(0, 0)] == (3, 2)  # a twice + b once; two distinct persons (not 3)
+    assert got[(9, 0)] == (2, 1)  # only alice, on both days: one person
+    assert ld.sightings.sum() == 18 and np.allclose(ld.z_mean, 1.0)
+    # the privacy option drops edges seen by fewer than 2 persons before thresholding
+    ld2 = linkage.epoch_diagram([d1[0], d2[0]], [d1[1], d2[1]], grid=Grid(0.3), keep=1.0,
+                                min_persons=2)
+    assert set(ld2.ix.tolist()) == {i for (i, _), (_, p) in got.items() if p >= 2}
+    assert ld2.persons.min() >= 2
+    # same epoch from one day alone equals day_votes' own numbers
+    one = linkage.epoch_diagram([d1[0]], [d1[1]], grid=Grid(0.3), keep=0.6)
+    assert one.votes.tolist() == pq.read_table(d1[0]).column("votes").to_pylist()
+    with pytest.raises(InputError, match="not found"):
+        linkage.epoch_diagram([tmp_path / "missing.parquet"], [], grid=Grid(0.3), keep=0.6)
+
+
+def test_linear_count_matches_sql_and_is_sane() -> None:
+    assert float(linkage.linear_count(0)[0]) == 0.0
+    one_bit = float(linkage.linear_count(1)[0])
+    assert 1.0 <= one_bit < 1.05
+    full = float(linkage.linear_count(-1)[0])
+    assert full == pytest.approx(64 * math.log(64))
+    # 10 distinct random persons: the estimate is close
+    bits = {linkage.person_bit(f"p{k}") for k in range(10)}
+    mask = 0
+    for b in bits:
+        mask |= 1 << b
+    est = float(linkage.linear_count(mask - (1 << 64) if mask >= 1 << 63 else mask)[0])
+    assert 8 <= est <= 13

@@ -86,6 +86,8 @@ class ScheduleSettings:
 
     cron: str = "0 2 * * *"
     misfire_grace_hours: float = 12.0
+    #: Seconds a refresh waits for the refresh lock held by another (0: fail at once, <0: ever).
+    lock_timeout: float = 0.0
 
 
 @dataclass

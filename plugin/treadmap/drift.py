@@ -751,12 +751,14 @@ def load_hysteresis(con: Any, *, persist_epochs: int) -> Hysteresis:
     return h
 
 
-def save_hysteresis(con: Any, h: Hysteresis) -> None:
-    """Replace the stored hysteresis state by *h* (one transaction)."""
+def save_hysteresis(con: Any, h: Hysteresis, *, transaction: bool = True) -> None:
+    """Replace the stored hysteresis state by *h* (in one transaction unless the caller holds
+    one: ``transaction=False``)."""
     from treadmap.resources import statement
 
     ensure_tables(con)
-    con.execute("BEGIN TRANSACTION")
+    if transaction:
+        con.execute("BEGIN TRANSACTION")
     try:
         con.execute(statement("drift", "state_clear"))
         con.execute(statement("drift", "pending_clear"))
@@ -765,9 +767,11 @@ def save_hysteresis(con: Any, h: Hysteresis) -> None:
             con.execute(statement("drift", "pending_put"),
                         [i, json.dumps(p.event.to_json(), sort_keys=True), p.first_epoch,
                          p.count, p.alerted])
-        con.execute("COMMIT")
+        if transaction:
+            con.execute("COMMIT")
     except BaseException:
-        con.execute("ROLLBACK")
+        if transaction:
+            con.execute("ROLLBACK")
         raise
 
 
@@ -818,24 +822,121 @@ def change_rows(events: Sequence[ChangeEvent]) -> list[dict[str, Any]]:
     return rows
 
 
-def record_changes_in_graph(session: Any, events: Sequence[ChangeEvent]) -> int:
+def record_changes_in_graph(session: Any, events: Sequence[ChangeEvent]) -> list[str]:
     """Write events as ``(:Change)`` nodes linked to both epochs (``queries/changes_record``).
 
     Parameters
     ----------
     session : neo4j.Session
-        A session of the world client (``treadmap.world``); the query is idempotent (MERGE by
-        change id), so a retry after a failure writes nothing twice.
+        A write session of the world client (:meth:`treadmap.world.WorldClient.session`). The
+        query is idempotent (MERGE by change id), so a retry after a failure writes nothing
+        twice; events whose epoch is not in the graph are skipped.
 
     Returns
     -------
-    int
-        Number of events written.
+    list of str
+        The change ids written.
     """
     from treadmap.resources import cypher
 
     if not events:
-        return 0
+        return []
     rows = change_rows(events)
-    session.execute_write(lambda tx: tx.run(cypher("changes_record"), rows=rows).consume())
-    return len(rows)
+    text = cypher("changes_record")
+
+    def work(tx: Any) -> list[str]:
+        rec = tx.run(text, rows=rows).single()
+        return [] if rec is None else [str(x) for x in rec["written"]]
+
+    written: list[str] = session.execute_write(work)
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# The refresh step (called from the pipeline's drift hook, see treadmap.schedule.guarded)
+# --------------------------------------------------------------------------------------------
+
+
+def observe_epoch(settings: Any, con: Any, epoch: str) -> list[ChangeEvent]:
+    """Diff stored *epoch* against the hysteresis baseline; store what is confirmed.
+
+    The hysteresis state and the newly confirmed events (``changes``, not yet delivered) are
+    written in one DuckDB transaction, so a refresh killed at any point either did this step
+    completely or not at all (and the next run does it).
+
+    Parameters
+    ----------
+    settings : Settings
+        ``[drift] persist_epochs`` and ``min_overlap``.
+    con : duckdb connection
+        The state database (``treadmap.state.connect``).
+    epoch : str
+        An epoch stored in the state.
+
+    Returns
+    -------
+    list of ChangeEvent
+        The events confirmed by this epoch.
+    """
+    from treadmap import state
+    from treadmap.errors import ArchiveError
+
+    h = load_hysteresis(con, persist_epochs=settings.drift.persist_epochs)
+    if h.last_epoch == epoch or h.baseline == epoch:
+        return []
+    curr = state.load_epoch(con, epoch)
+    events: list[ChangeEvent] = []
+    if h.baseline is not None:
+        try:
+            base = state.load_epoch(con, h.baseline)
+        except ArchiveError:  # the baseline epoch is gone (state rebuilt): start afresh
+            h = Hysteresis(persist_epochs=settings.drift.persist_epochs)
+        else:
+            events = diff_epochs(base, curr, min_overlap=settings.drift.min_overlap,
+                                 prev_epoch=h.baseline, curr_epoch=epoch)
+    confirmed = h.observe(events, epoch=epoch)
+    con.execute("BEGIN TRANSACTION")
+    try:
+        save_hysteresis(con, h, transaction=False)
+        store_changes(con, confirmed)
+        con.execute("COMMIT")
+    except BaseException:
+        con.execute("ROLLBACK")
+        raise
+    return confirmed
+
+
+def _rows_to_events(rows: Iterable[Sequence[Any]]) -> list[tuple[str, ChangeEvent]]:
+    return [(str(r[0]), ChangeEvent.from_json(json.loads(r[1]))) for r in rows]
+
+
+def undelivered(con: Any) -> list[tuple[str, ChangeEvent]]:
+    """Stored changes not yet handed to the alert sinks, oldest first, with their ids."""
+    from treadmap.resources import statement
+
+    ensure_tables(con)
+    return _rows_to_events(con.execute(statement("drift", "changes_undelivered")).fetchall())
+
+
+def mark_delivered(con: Any, ids: Iterable[str]) -> None:
+    """Mark changes as delivered to the sinks."""
+    from treadmap.resources import statement
+
+    for i in ids:
+        con.execute(statement("drift", "changes_mark_delivered"), [i])
+
+
+def ungraphed(con: Any) -> list[tuple[str, ChangeEvent]]:
+    """Stored changes not yet written to the graph, oldest first, with their ids."""
+    from treadmap.resources import statement
+
+    ensure_tables(con)
+    return _rows_to_events(con.execute(statement("drift", "changes_ungraphed")).fetchall())
+
+
+def mark_graphed(con: Any, ids: Iterable[str]) -> None:
+    """Mark changes as written to the graph."""
+    from treadmap.resources import statement
+
+    for i in ids:
+        con.execute(statement("drift", "changes_mark_graphed"), [i])

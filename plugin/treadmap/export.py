@@ -171,7 +171,7 @@ def _validator() -> jsonschema.protocols.Validator:
     sch = json.loads(schema("export", ".schema.json"))
     cls = jsonschema.validators.validator_for(sch)
     cls.check_schema(sch)
-    return cls(sch)  # type: ignore[no-any-return]
+    return cls(sch)
 
 
 def validate_geojson(doc: Any, *, source: str = "GeoJSON export") -> None:
@@ -211,6 +211,9 @@ def write_geojson(
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(dumps(doc))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; an export is a normal file
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -228,7 +231,9 @@ def prediction_from_geojson(doc: dict[str, Any], *, source: str = "GeoJSON") -> 
         try:
             geom = shape(f["geometry"])
         except (ValueError, TypeError, AttributeError) as exc:
-            raise InputError(f"{source}: features/{i} ({props['id']}): bad geometry: {exc}") from None
+            raise InputError(
+                f"{source}: features/{i} ({props['id']}): bad geometry: {exc}"
+            ) from None
         if ftype == "region":
             if not geom.is_valid:
                 geom = geom.buffer(0)

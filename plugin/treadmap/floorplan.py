@@ -67,7 +67,8 @@ def read_grey(path: Path | str) -> npt.NDArray[np.uint8]:
     """Read an image as 8-bit grey, with a clear error naming the file."""
     p = Path(path)
     try:
-        with Image.open(p) as im:
+        with Image.open(p) as opened:
+            im: Image.Image = opened
             if im.mode in ("RGBA", "LA", "P"):
                 im = im.convert("RGBA")
                 bg = Image.new("RGBA", im.size, (255, 255, 255, 255))
@@ -275,11 +276,11 @@ def derive_ground_truth(
 
     Each white 4-connected component of the GT image of at least *min_room_area_m2* is one
     room (as in Bormann et al., ICRA 2016, and the IPA ``computePrecisionRecall``). The
-    separator lines are the pixels free in the plain map but not in the GT image; their
-    8-connected components touching exactly two rooms are doorways; a component touching
-    more rooms is split by assigning each of its pixels to the pair of rooms nearest to it.
-    Pieces shorter than *min_door_width_m* are dropped (crossings of lines, slits between
-    obstacles).
+    separator lines are the pixels free in the plain map but not in the GT image; each
+    8-connected component is split into the openings it closes (:func:`_split_separator`:
+    every pixel goes to the pair of rooms nearest to it and counts only when it lies across
+    them, so walls the GT drawing merely thickened are not doorways). Pieces shorter than
+    *min_door_width_m* are dropped (crossings of lines, slits between obstacles).
 
     Parameters
     ----------
@@ -298,8 +299,8 @@ def derive_ground_truth(
     """
     if map_free.shape != gt_free.shape:
         raise InputError(
-            f"{name or 'ground truth'}: GT image is {gt_free.shape[1]}x{gt_free.shape[0]} px but the "
-            f"map is {map_free.shape[1]}x{map_free.shape[0]} px"
+            f"{name or 'ground truth'}: GT image is {gt_free.shape[1]}x{gt_free.shape[0]} px "
+            f"but the map is {map_free.shape[1]}x{map_free.shape[0]} px"
         )
     height = int(map_free.shape[0])
     raw, n_raw = ndi.label(gt_free, structure=_FOUR)
@@ -344,11 +345,7 @@ def derive_ground_truth(
             cc = cc + c0
             if touching.size < 2:
                 continue  # a retouched wall or a speck, not an opening between two rooms
-            if touching.size == 2:
-                pieces.append(((int(touching[0]), int(touching[1])), rr, cc))
-                continue
-            # A junction of several lines: split pixels by the nearest room on each side.
-            pieces.extend(_split_junction(rr, cc, labels, touching))
+            pieces.extend(_split_separator(rr, cc, labels, touching))
         pieces.sort(key=lambda p: (p[0], int(p[1].min()), int(p[2].min())))
         i = 0
         for (a, b), rr, cc in pieces:
@@ -376,20 +373,31 @@ def derive_ground_truth(
             else:
                 graph.add_edge(a, b, doorways=[did])
     plan = FloorPlan(free=map_free, resolution=resolution, name=name)
-    return GroundTruth(plan=plan, labels=labels, rooms=rooms, doorways=doorways, graph=graph, name=name)
+    return GroundTruth(
+        plan=plan, labels=labels, rooms=rooms, doorways=doorways, graph=graph, name=name
+    )
 
 
-def _split_junction(
+#: A separator pixel lies across an opening between rooms a and b when its distances to both
+#: rooms sum to at most the line's thickness plus two pixels (at least this many pixels); wall
+#: retouches running along a wall are farther from the room on the wall's other side.
+_ACROSS_PX = 6.0
+
+
+def _split_separator(
     rr: npt.NDArray[np.int64],
     cc: npt.NDArray[np.int64],
     labels: npt.NDArray[np.int32],
     touching: npt.NDArray[np.int32],
 ) -> list[tuple[tuple[int, int], npt.NDArray[np.int64], npt.NDArray[np.int64]]]:
-    """Split a separator component touching three or more rooms into two-room pieces.
+    """Split a separator component into the openings it closes, one per pair of rooms.
 
     Each separator pixel belongs to the pair of its two nearest rooms (Euclidean distance,
-    ties broken by the lower label); the pixels of one pair form one piece per group of pixels
-    closer than 3 px to each other (so the crossing of two lines does not leave fragments).
+    ties broken by the lower label) and counts only when it lies *across* them (distance sum
+    at most the line thickness + 2 px, at least :data:`_ACROSS_PX`): this keeps the line drawn
+    across a doorway and drops walls the GT drawing thickened along a room. The pixels of one
+    pair form one piece per group of pixels closer than 3 px to each other (the crossing of two
+    lines leaves no fragments).
     """
     h, w = labels.shape
     pad = 12
@@ -401,11 +409,17 @@ def _split_junction(
         [ndi.distance_transform_edt(win != lab)[lr, lc] for lab in touching.tolist()], axis=1
     )
     order = np.argsort(dist, axis=1, kind="stable")[:, :2]
+    near = np.take_along_axis(dist, order, axis=1).sum(axis=1)
+    line = np.zeros(win.shape, dtype=bool)
+    line[lr, lc] = True
+    thickness = 2.0 * float(ndi.distance_transform_edt(line).max())
+    across = near <= max(_ACROSS_PX, thickness + 2.0)
     pair_a = touching[np.minimum(order[:, 0], order[:, 1])]
     pair_b = touching[np.maximum(order[:, 0], order[:, 1])]
     out = []
-    for a, b in sorted({(int(x), int(y)) for x, y in zip(pair_a, pair_b, strict=True)}):
-        sel = (pair_a == a) & (pair_b == b)
+    pairs = {(int(x), int(y)) for x, y in zip(pair_a[across], pair_b[across], strict=True)}
+    for a, b in sorted(pairs):
+        sel = across & (pair_a == a) & (pair_b == b)
         mask = np.zeros(win.shape, dtype=bool)
         mask[lr[sel], lc[sel]] = True
         grown, n = ndi.label(ndi.binary_dilation(mask, structure=_EIGHT), structure=_EIGHT)

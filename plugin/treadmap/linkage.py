@@ -30,14 +30,17 @@ Numerical definitions (what "exactly" means here)
 Votes per edge and the person sketch
 ------------------------------------
 Each undirected edge is keyed by its lower/left cell and ``dir`` (0 = E, to ``(ix+1, iy)``;
-1 = N, to ``(ix, iy+1)``). Besides ``votes`` the kernel counts ``persons``, the exact number of
+1 = N, to ``(ix, iy+1)``). Besides ``votes`` the kernel counts ``persons``, the number of
 distinct persons whose links cross the edge in this input, and ``pmask``: the bitwise OR over
-those persons of ``1 << b(person)``, where ``b`` is a stable 6-bit hash of the person identifier
-(FNV-1a-64 of its UTF-8 bytes, then the SplitMix64 finaliser, low 6 bits). ``pmask`` is a 64-bit
+those persons of ``1 << b(person)``, where ``b`` is the low 6 bits of DuckDB's 64-bit
+``hash(person)`` (:func:`person_bit`). Persons reach the kernel as that 64-bit hash, not as
+strings (exporting strings costs a third of the scan), so "distinct" is exact up to a 64-bit
+hash collision (about 1e-15 for a day of thousands of persons). ``pmask`` is a 64-bit
 *linear-counting* sketch (Whang et al. 1990): OR-ing the daily masks of an epoch gives the mask of
 the union of the persons, and with ``Z`` zero bits the number of distinct persons is estimated as
 ``64·ln(64/Z)`` (see :func:`linear_count`). No person identifier is stored. With 64 bits the
-estimate is good for a handful of persons (the privacy threshold use) and saturates at about 266.
+estimate is good for a handful of persons (the privacy threshold use) and saturates at about 266;
+the epoch count is clamped to the exact bounds [largest daily count, sum of daily counts].
 
 Speed
 -----
@@ -49,6 +52,8 @@ and never held whole in memory.
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -155,14 +160,14 @@ def _two_prod(a: float, b: float) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _exact_orient_sign(a1: float, b1: float, a2: float, b2: float, c1: float, c2: float,
+def _exact_orient_sign(a1: float, a2: float, b1: float, b2: float, c1: float, c2: float,
                        d1: float, d2: float) -> int:
-    """Exact sign of ``(a1 - b1)(a2 - b2) - (c1 - d1)(c2 - d2)`` via expansion arithmetic."""
+    """Exact sign of ``(a1 - a2)(b1 - b2) - (c1 - c2)(d1 - d2)`` via expansion arithmetic."""
     terms = np.empty(16, np.float64)
-    ph, pl = _two_diff(a1, b1)
-    qh, ql = _two_diff(a2, b2)
-    rh, rl = _two_diff(c1, d1)
-    sh, sl = _two_diff(c2, d2)
+    ph, pl = _two_diff(a1, a2)
+    qh, ql = _two_diff(b1, b2)
+    rh, rl = _two_diff(c1, c2)
+    sh, sl = _two_diff(d1, d2)
     k = 0
     for u in (ph, pl):
         for w in (qh, ql):
@@ -222,22 +227,23 @@ def _orient_sign(kx: float, ky: float, ua: float, va: float, ub: float, vb: floa
 # Hashed per-cell table (edges E/N of the cell + occupancy), growable open addressing.
 # --------------------------------------------------------------------------------------------
 
+#: Empty-slot key; it would be cell (2**31 - 1, 2**31 - 1), which the kernel refuses.
+_EMPTY = -1
+#: Columns of the int64 value table (one row per cell, one cache line).
+_V_E, _V_N, _P_E, _P_N, _L_E, _L_N, _M_E, _M_N, _SIGHT, _ZCNT = range(10)
+_NCOL = 10
+_CELL_LIMIT = (1 << 31) - 2
+
 
 @numba.njit(cache=True)
-def _alloc(cap: int) -> Any:
-    return (
-        np.zeros(cap, np.int64),  # 0 key
-        np.zeros(cap, np.bool_),  # 1 used
-        np.zeros(cap, np.int32),  # 2 ix
-        np.zeros(cap, np.int32),  # 3 iy
-        np.zeros((cap, 2), np.int64),  # 4 votes
-        np.zeros((cap, 2), np.int64),  # 5 persons
-        np.full((cap, 2), -1, np.int64),  # 6 last person id
-        np.zeros((cap, 2), np.int64),  # 7 pmask
-        np.zeros(cap, np.int64),  # 8 sightings
-        np.zeros(cap, np.float64),  # 9 z_sum
-        np.zeros(cap, np.int64),  # 10 z_count
-    )
+def _alloc(cap: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                              npt.NDArray[np.float64]]:
+    keys = np.full(cap, _EMPTY, np.int64)
+    iv = np.zeros((cap, _NCOL), np.int64)
+    iv[:, _L_E] = -1
+    iv[:, _L_N] = -1
+    zs = np.zeros(cap, np.float64)
+    return keys, iv, zs
 
 
 @numba.njit(cache=True, inline="always")
@@ -252,109 +258,116 @@ def _home(key: int, mask: int) -> int:
 
 
 @numba.njit(cache=True)
-def _grow(tbl: Any) -> Any:
-    old_cap = tbl[0].shape[0]
-    new = _alloc(old_cap * 2)
-    mask = old_cap * 2 - 1
-    for s in range(old_cap):
-        if tbl[1][s]:
-            i = _home(tbl[0][s], mask)
-            while new[1][i]:
+def _grow(keys: npt.NDArray[np.int64], iv: npt.NDArray[np.int64],
+          zs: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                                                npt.NDArray[np.float64]]:
+    cap = keys.shape[0] * 2
+    nk, niv, nzs = _alloc(cap)
+    mask = cap - 1
+    for s in range(keys.shape[0]):
+        if keys[s] != _EMPTY:
+            i = _home(keys[s], mask)
+            while nk[i] != _EMPTY:
                 i = (i + 1) & mask
-            new[0][i] = tbl[0][s]
-            new[1][i] = True
-            new[2][i] = tbl[2][s]
-            new[3][i] = tbl[3][s]
-            for d in range(2):
-                new[4][i, d] = tbl[4][s, d]
-                new[5][i, d] = tbl[5][s, d]
-                new[6][i, d] = tbl[6][s, d]
-                new[7][i, d] = tbl[7][s, d]
-            new[8][i] = tbl[8][s]
-            new[9][i] = tbl[9][s]
-            new[10][i] = tbl[10][s]
-    return new
+            nk[i] = keys[s]
+            niv[i, :] = iv[s, :]
+            nzs[i] = zs[s]
+    return nk, niv, nzs
 
 
 @numba.njit(cache=True, inline="always")
-def _slot(tbl: Any, meta: npt.NDArray[np.int64], ix: int, iy: int) -> int:
-    """Slot of cell (ix, iy), inserting it; ``-1`` when the table must grow first."""
-    keys = tbl[0]
-    used = tbl[1]
+def _slot(keys: npt.NDArray[np.int64], meta: npt.NDArray[np.int64], ix: int, iy: int) -> int:
+    """Slot of cell (ix, iy), inserted when new (the caller guarantees room)."""
     mask = keys.shape[0] - 1
     key = _key(ix, iy)
     i = _home(key, mask)
-    while used[i]:
-        if keys[i] == key:
+    while True:
+        k = keys[i]
+        if k == key:
+            return i
+        if k == _EMPTY:
+            keys[i] = key
+            meta[0] += 1
             return i
         i = (i + 1) & mask
-    if (meta[0] + 1) * 2 > keys.shape[0]:
-        return -1
-    used[i] = True
-    keys[i] = key
-    tbl[2][i] = ix
-    tbl[3][i] = iy
-    meta[0] += 1
-    return i
 
 
 # --------------------------------------------------------------------------------------------
-# Person identity: change detection on Arrow string buffers and the stable 6-bit hash.
+# Person identity: the 64-bit person hash from SQL, a set of persons seen, the sketch bit.
 # --------------------------------------------------------------------------------------------
 
 
 @numba.njit(cache=True, inline="always")
-def _person_bit_bytes(data: npt.NDArray[np.uint8], lo: int, hi: int) -> int:
-    h = np.uint64(0xCBF29CE484222325)
-    for k in range(lo, hi):
-        h = (h ^ np.uint64(data[k])) * np.uint64(0x100000001B3)
-    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    h = h ^ (h >> np.uint64(31))
-    return int(h & np.uint64(63))
+def _seen_before(seen: npt.NDArray[np.int64], meta: npt.NDArray[np.int64], pid: int) -> bool:
+    """Insert person hash *pid* into the open-addressing set *seen*; True if it was there.
+
+    Slot value 0 marks empty; the hash 0 itself is tracked in ``meta[2]``.
+    """
+    if pid == 0:
+        was = meta[2] == 1
+        meta[2] = 1
+        return was
+    mask = seen.shape[0] - 1
+    i = _home(pid, mask)
+    while True:
+        k = seen[i]
+        if k == pid:
+            return True
+        if k == 0:
+            seen[i] = pid
+            meta[1] += 1
+            return False
+        i = (i + 1) & mask
 
 
-@numba.njit(cache=True, inline="always")
-def _cmp_bytes(data: npt.NDArray[np.uint8], a0: int, a1: int, b0: int, b1: int) -> int:
-    """Byte-wise comparison of two strings of *data*: -1, 0 or 1 (DuckDB's VARCHAR order)."""
-    la = a1 - a0
-    lb = b1 - b0
-    for k in range(min(la, lb)):
-        ca = data[a0 + k]
-        cb = data[b0 + k]
-        if ca != cb:
-            return -1 if ca < cb else 1
-    if la == lb:
-        return 0
-    return -1 if la < lb else 1
+@numba.njit(cache=True)
+def _grow_seen(seen: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    new = np.zeros(seen.shape[0] * 2, np.int64)
+    mask = new.shape[0] - 1
+    for k in seen:
+        if k != 0:
+            i = _home(k, mask)
+            while new[i] != 0:
+                i = (i + 1) & mask
+            new[i] = k
+    return new
 
 
 def person_bit(person: str) -> int:
-    """Return the sketch bit index (0..63) of a person identifier (same hash as the kernel).
+    """Return the sketch bit index (0..63) of a person identifier (as the kernel computes it).
+
+    It is the low 6 bits of DuckDB's 64-bit ``hash(person)``, the person key the SQL jobs hand
+    to the kernel (``jobs/linkage_person_hash.sql``).
 
     Examples
     --------
     >>> 0 <= person_bit("a1b2c3d4e5f60718") < 64
     True
     """
-    raw = np.frombuffer(person.encode("utf-8"), dtype=np.uint8)
-    return int(_person_bit_bytes(raw, 0, raw.shape[0]))
+    con = _connect()
+    try:
+        row = con.execute(sql("linkage_person_hash"), [person]).fetchone()
+    finally:
+        con.close()
+    assert row is not None
+    return int(row[0]) & 63
 
 
 # --------------------------------------------------------------------------------------------
 # The fused kernel.
 # --------------------------------------------------------------------------------------------
 
-# carry_i: 0 active, 1 person id (run counter), 2 anchor t, 3 prev t, 4 person bit, 5 last raw t
-# carry_f: 0 anchor x, 1 anchor y, 2 prev x, 3 prev y, 4 anchor u, 5 anchor v
-# stats:   0 sightings, 1 links, 2 segments, 3 (unused), 4 edge votes, 5 persons,
-#          6 (1 + row of the first order violation in the last batch, 0 if sorted)
+# carry_i: 0 active, 1 person id (run counter), 2 anchor t, 3 prev t, 4 person bit, 5 last raw t,
+#          6/7 anchor cell, 8/9 prev cell
+# carry_f: 0 anchor x, 1 anchor y, 2 prev x, 3 prev y, 4 anchor u, 5 anchor v, 6 prev u, 7 prev v
+# stats:   0 sightings, 1 links, 2 segments, 3 (1 + row of a cell out of range), 4 edge votes,
+#          5 persons, 6 (1 + row of the first order violation in the last batch, 0 if sorted)
 
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(
-    offs: npt.NDArray[np.int64],
-    data: npt.NDArray[np.uint8],
+    start: int,
+    person: npt.NDArray[np.int64],
     first_new: bool,
     t: npt.NDArray[np.int64],
     x: npt.NDArray[np.float64],
@@ -365,63 +378,97 @@ def _kernel(
     ox: float,
     oy: float,
     cell: float,
-    tbl: Any,
+    keys: npt.NDArray[np.int64],
+    iv: npt.NDArray[np.int64],
+    zs: npt.NDArray[np.float64],
     meta: npt.NDArray[np.int64],
+    seen: npt.NDArray[np.int64],
     carry_i: npt.NDArray[np.int64],
     carry_f: npt.NDArray[np.float64],
     stats: npt.NDArray[np.int64],
     links_out: npt.NDArray[np.int64],
-) -> Any:
+    nlinks: int,
+) -> tuple[int, int]:
+    """Run rows ``start..`` of a batch; returns (row to resume at, links recorded so far).
+
+    Stops early, before touching row ``i``, when the table might not have room for the cells that
+    row can add; the caller grows the table and resumes at ``i``.
+    """
     n = t.shape[0]
+    cap = keys.shape[0]
     active = carry_i[0]
     pid = carry_i[1]
     at = carry_i[2]
     pt = carry_i[3]
     pbit = carry_i[4]
     rawt = carry_i[5]
+    akx = carry_i[6]
+    aky = carry_i[7]
+    pkx = carry_i[8]
+    pky = carry_i[9]
     ax = carry_f[0]
     ay = carry_f[1]
     px = carry_f[2]
     py = carry_f[3]
     au = carry_f[4]
     av = carry_f[5]
-    nlinks_out = 0
+    pu = carry_f[6]
+    pv = carry_f[7]
     cap_links = links_out.shape[0]
-    for i in range(n):
+    stop = n
+    last_cx = _CELL_LIMIT + 1  # no cell: forces the first lookup
+    last_cy = _CELL_LIMIT + 1
+    last_s = 0
+    for i in range(start, n):
         ti = t[i]
-        if i == 0:
-            new_person = first_new or active == 0
-        else:
-            c = _cmp_bytes(data, offs[i - 1], offs[i], offs[i], offs[i + 1])
-            if c > 0:
-                stats[6] = i + 1
-                break
-            new_person = c != 0
+        hp = person[i]
+        new_person = (first_new or active == 0) if i == 0 else hp != person[i - 1]
+        if new_person and (meta[1] + 2) * 2 > seen.shape[0]:
+            stop = i
+            break
         if not new_person and ti < rawt:
             stats[6] = i + 1
+            stop = i
             break
-        rawt = ti
         xi = x[i]
         yi = y[i]
-        if new_person:
-            pid += 1
-            pbit = _person_bit_bytes(data, offs[i], offs[i + 1])
-            active = 1
-            stats[5] += 1
         ui = (xi - ox) / cell
         vi = (yi - oy) / cell
-        cix = int(math.floor(ui))
-        ciy = int(math.floor(vi))
-        # occupancy
-        s = _slot(tbl, meta, cix, ciy)
-        if s < 0:
-            tbl = _grow(tbl)
-            s = _slot(tbl, meta, cix, ciy)
-        tbl[8][s] += 1
+        fu = math.floor(ui)
+        fv = math.floor(vi)
+        if not (-_CELL_LIMIT <= fu <= _CELL_LIMIT and -_CELL_LIMIT <= fv <= _CELL_LIMIT):
+            stats[3] = i + 1
+            stop = i
+            break
+        cix = int(fu)
+        ciy = int(fv)
+        need = 1
+        if not new_person:
+            need += max(abs(cix - akx) + abs(ciy - aky), abs(cix - pkx) + abs(ciy - pky))
+        if (meta[0] + need) * 2 > cap:
+            stop = i
+            break
+        # ---- from here on row i is committed ----
+        if new_person:
+            if _seen_before(seen, meta, hp):  # the person's rows are not contiguous
+                stats[6] = i + 1
+                stop = i
+                break
+            pid += 1
+            pbit = hp & 63
+            active = 1
+            stats[5] += 1
+        rawt = ti
+        if cix != last_cx or ciy != last_cy:  # sightings cluster: skip the lookup when unchanged
+            last_s = _slot(keys, meta, cix, ciy)
+            last_cx = cix
+            last_cy = ciy
+        s = last_s
+        iv[s, _SIGHT] += 1
         zi = z[i]
         if not math.isnan(zi):
-            tbl[9][s] += zi
-            tbl[10][s] += 1
+            zs[s] += zi
+            iv[s, _ZCNT] += 1
         stats[0] += 1
         if new_person:
             at = ti
@@ -429,41 +476,55 @@ def _kernel(
             ay = yi
             au = ui
             av = vi
+            akx = cix
+            aky = ciy
             pt = ti
             px = xi
             py = yi
+            pu = ui
+            pv = vi
+            pkx = cix
+            pky = ciy
             stats[2] += 1
             continue
-        # --- the anchor rule ---
+        # ---- the anchor rule (paper §4) ----
         if ti - at >= lt_us:
             at = pt
             ax = px
             ay = py
-            au = (ax - ox) / cell
-            av = (ay - oy) / cell
-            if ti - at >= lt_us:
+            au = pu
+            av = pv
+            akx = pkx
+            aky = pky
+            if ti - at >= lt_us:  # a real gap: start afresh at s
                 at = ti
                 ax = xi
                 ay = yi
                 au = ui
                 av = vi
+                akx = cix
+                aky = ciy
                 pt = ti
                 px = xi
                 py = yi
+                pu = ui
+                pv = vi
+                pkx = cix
+                pky = ciy
                 stats[2] += 1
                 continue
         dx = xi - ax
         dy = yi - ay
         if math.sqrt(dx * dx + dy * dy) > ll:
-            # --- link(anchor, s): Amanatides–Woo over the cell edges crossed ---
+            # ---- link(anchor, s): Amanatides–Woo over the cell edges crossed ----
             stats[1] += 1
-            if nlinks_out < cap_links:
-                links_out[nlinks_out, 0] = pid
-                links_out[nlinks_out, 1] = at
-                links_out[nlinks_out, 2] = ti
-                nlinks_out += 1
-            kx = int(math.floor(au))
-            ky = int(math.floor(av))
+            if nlinks < cap_links:
+                links_out[nlinks, 0] = pid
+                links_out[nlinks, 1] = at
+                links_out[nlinks, 2] = ti
+                nlinks += 1
+            kx = akx
+            ky = aky
             nx = abs(cix - kx)
             ny = abs(ciy - ky)
             sx = 1 if cix > kx else -1
@@ -473,8 +534,7 @@ def _kernel(
                 if nx > 0 and ny > 0:
                     lx = kx + 1 if sx > 0 else kx
                     ly = ky + 1 if sy > 0 else ky
-                    sg = _orient_sign(float(lx), float(ly), au, av, ui, vi)
-                    takex = sg * sxy <= 0
+                    takex = _orient_sign(float(lx), float(ly), au, av, ui, vi) * sxy <= 0
                 else:
                     takex = nx > 0
                 if takex:
@@ -489,37 +549,46 @@ def _kernel(
                     d = 1
                     ky += sy
                     ny -= 1
-                es = _slot(tbl, meta, ex, ey)
-                if es < 0:
-                    tbl = _grow(tbl)
-                    es = _slot(tbl, meta, ex, ey)
-                tbl[4][es, d] += 1
+                es = _slot(keys, meta, ex, ey)
+                iv[es, _V_E + d] += 1
                 stats[4] += 1
-                if tbl[6][es, d] != pid:
-                    tbl[6][es, d] = pid
-                    tbl[5][es, d] += 1
-                    tbl[7][es, d] |= np.int64(1) << np.int64(pbit)
+                if iv[es, _L_E + d] != pid:
+                    iv[es, _L_E + d] = pid
+                    iv[es, _P_E + d] += 1
+                    iv[es, _M_E + d] |= np.int64(1) << np.int64(pbit)
             at = ti
             ax = xi
             ay = yi
             au = ui
             av = vi
+            akx = cix
+            aky = ciy
         pt = ti
         px = xi
         py = yi
+        pu = ui
+        pv = vi
+        pkx = cix
+        pky = ciy
     carry_i[0] = active
     carry_i[1] = pid
     carry_i[2] = at
     carry_i[3] = pt
     carry_i[4] = pbit
     carry_i[5] = rawt
+    carry_i[6] = akx
+    carry_i[7] = aky
+    carry_i[8] = pkx
+    carry_i[9] = pky
     carry_f[0] = ax
     carry_f[1] = ay
     carry_f[2] = px
     carry_f[3] = py
     carry_f[4] = au
     carry_f[5] = av
-    return tbl, nlinks_out
+    carry_f[6] = pu
+    carry_f[7] = pv
+    return stop, nlinks
 
 
 # --------------------------------------------------------------------------------------------
@@ -558,9 +627,11 @@ def _check_params(grid: Grid, ll: float, max_speed: float | None) -> None:
 class VoteAccumulator:
     """Feed sorted (person, t) record batches through the fused kernel; collect votes and cells.
 
-    Batches must hold the columns ``person`` (string), ``t_us`` (int64 microseconds), ``x``, ``y``
-    (float64, no nulls) and ``z`` (float64, nullable), sorted by (person, t) across the whole
-    stream (a person may continue from one batch into the next).
+    Batches must hold the columns ``pkey`` (uint64/int64 ``hash(person)`` from SQL), ``t_us``
+    (int64 microseconds or timestamp[us]), ``x``, ``y`` (float64, no nulls) and ``z`` (float64,
+    nullable), with each person's rows contiguous and in time order across the whole stream (a
+    person may continue from one batch into the next). The kernel checks both and raises
+    :class:`~treadmap.errors.InputError` otherwise.
 
     Parameters
     ----------
@@ -576,53 +647,54 @@ class VoteAccumulator:
         self.grid = grid
         self.lt_us = _lt_us(lt)
         self.ll = float(ll)
-        self._tbl = _alloc(1 << 12)
-        self._meta = np.zeros(1, np.int64)
-        self._ci = np.zeros(6, np.int64)
+        self._keys, self._iv, self._zs = _alloc(1 << 12)
+        self._meta = np.zeros(3, np.int64)  # cells used, persons seen, hash-0 person seen
+        self._seen = np.zeros(1 << 8, np.int64)
+        self._rows = 0
+        self._last_key: int | None = None
+        self._ci = np.zeros(10, np.int64)
         self._ci[1] = -1
-        self._cf = np.zeros(6, np.float64)
+        self._cf = np.zeros(8, np.float64)
         self._stats = np.zeros(7, np.int64)
         self._links = np.zeros((record_links, 3), np.int64)
         self._nlinks = 0
-        self._last_person: bytes | None = None
 
     def feed(self, batch: pa.RecordBatch | pa.Table) -> None:
         """Run the kernel over one batch (sorted, continuing the previous batch's order)."""
         if batch.num_rows == 0:
             return
-        person = batch.column("person")
-        if isinstance(person, pa.ChunkedArray):
-            person = person.combine_chunks()
-        if person.type != pa.large_string():
-            person = person.cast(pa.large_string())
-        if person.null_count:
-            raise InputError("person identifier missing (null) in sightings passed to the kernel")
-        n = len(person)
-        bufs = person.buffers()
-        offs = np.frombuffer(bufs[1], dtype=np.int64)[person.offset : person.offset + n + 1]
-        data = (np.frombuffer(bufs[2], dtype=np.uint8) if bufs[2] is not None
-                else np.zeros(0, np.uint8))
-        first = person[0].as_py().encode("utf-8")
-        if self._last_person is not None and first < self._last_person:
-            raise InputError(f"sightings not sorted by (person, t): person {first!r} follows "
-                             f"{self._last_person!r} across batches")
-        first_new = self._last_person is None or first != self._last_person
+        pkey = _np(batch.column("pkey"), np.int64)
+        n = pkey.shape[0]
+        first_new = self._last_key is None or int(pkey[0]) != self._last_key
         t = _np(batch.column("t_us"), np.int64)
         x = _np(batch.column("x"), np.float64)
         y = _np(batch.column("y"), np.float64)
         z = _np(batch.column("z"), np.float64, fill=np.nan)
-        links = self._links[self._nlinks :]
-        self._tbl, nl = _kernel(
-            offs, data, first_new, t, x, y, z, self.lt_us, self.ll,
-            float(self.grid.ox), float(self.grid.oy), float(self.grid.cell),
-            self._tbl, self._meta, self._ci, self._cf, self._stats, links,
-        )
-        self._nlinks += int(nl)
-        if self._stats[6]:
-            row = int(self._stats[6]) - 1
-            raise InputError(f"sightings not sorted by (person, t) at row {row} of batch "
-                             f"(person {person[row].as_py()!r})")
-        self._last_person = person[n - 1].as_py().encode("utf-8")
+        grid = self.grid
+        start = 0
+        while True:
+            start, self._nlinks = _kernel(
+                start, pkey, first_new, t, x, y, z, self.lt_us, self.ll,
+                float(grid.ox), float(grid.oy), float(grid.cell),
+                self._keys, self._iv, self._zs, self._meta, self._seen, self._ci, self._cf,
+                self._stats, self._links, self._nlinks,
+            )
+            if self._stats[6]:
+                row = self._rows + int(self._stats[6]) - 1
+                raise InputError(f"sightings not sorted by (person, t) at row {row}: a person's "
+                                 "rows must be contiguous and in time order")
+            if self._stats[3]:
+                k = int(self._stats[3]) - 1
+                raise InputError(f"row {self._rows + k}: position ({x[k]!r}, {y[k]!r}) is "
+                                 "outside the representable cell range of the grid")
+            if start >= n:
+                break
+            if (self._meta[1] + 2) * 2 > self._seen.shape[0]:
+                self._seen = _grow_seen(self._seen)
+            else:
+                self._keys, self._iv, self._zs = _grow(self._keys, self._iv, self._zs)
+        self._last_key = int(pkey[n - 1])
+        self._rows += n
 
     @property
     def stats(self) -> LinkStats:
@@ -637,30 +709,29 @@ class VoteAccumulator:
 
     def tables(self) -> tuple[pa.Table, pa.Table]:
         """Return ``(edges, cells)`` sorted by (ix, iy, dir) and (ix, iy)."""
-        used = self._tbl[1]
-        ix = self._tbl[2][used]
-        iy = self._tbl[3][used]
+        used = self._keys != _EMPTY
+        keys = self._keys[used]
+        ix = ((keys >> 32) - _OFFSET32).astype(np.int32)
+        iy = ((keys & 0xFFFFFFFF) - _OFFSET32).astype(np.int32)
         order = np.lexsort((iy, ix))
         ix, iy = ix[order], iy[order]
-        votes = self._tbl[4][used][order]
-        persons = self._tbl[5][used][order]
-        pmask = self._tbl[7][used][order]
+        iv = self._iv[used][order]
         # interleave E (dir 0) and N (dir 1) per cell: (ix, iy, 0) < (ix, iy, 1)
         eix = np.repeat(ix, 2)
         eiy = np.repeat(iy, 2)
         edir = np.tile(np.array([0, 1], np.int8), ix.shape[0])
-        ev = votes.reshape(-1)
+        ev = iv[:, _V_E : _V_N + 1].reshape(-1)
         keep = ev > 0
         edges = pa.table(
             [pa.array(eix[keep]), pa.array(eiy[keep]), pa.array(edir[keep]), pa.array(ev[keep]),
-             pa.array(persons.reshape(-1)[keep]), pa.array(pmask.reshape(-1)[keep])],
+             pa.array(iv[:, _P_E : _P_N + 1].reshape(-1)[keep]),
+             pa.array(iv[:, _M_E : _M_N + 1].reshape(-1)[keep])],
             schema=EDGE_SCHEMA,
         )
-        sight = self._tbl[8][used][order]
-        occ = sight > 0
+        occ = iv[:, _SIGHT] > 0
         cells = pa.table(
-            [pa.array(ix[occ]), pa.array(iy[occ]), pa.array(sight[occ]),
-             pa.array(self._tbl[9][used][order][occ]), pa.array(self._tbl[10][used][order][occ])],
+            [pa.array(ix[occ]), pa.array(iy[occ]), pa.array(iv[occ, _SIGHT]),
+             pa.array(self._zs[used][order][occ]), pa.array(iv[occ, _ZCNT])],
             schema=CELL_SCHEMA,
         )
         return edges, cells
@@ -673,6 +744,12 @@ def _np(col: Any, dtype: type, fill: float | None = None) -> npt.NDArray[Any]:
         if fill is None:
             raise InputError("missing value in a sightings column passed to the kernel")
         col = pc.fill_null(col, fill)
+    if pa.types.is_uint64(col.type):
+        return np.ascontiguousarray(col.to_numpy(zero_copy_only=False)).view(np.int64)
+    if pa.types.is_timestamp(col.type):
+        if col.type.unit != "us":
+            col = pc.cast(col, pa.timestamp("us", tz=col.type.tz))
+        col = col.view(pa.int64())
     arr = col.to_numpy(zero_copy_only=False)
     return np.ascontiguousarray(arr, dtype=dtype)
 
@@ -688,9 +765,43 @@ def _connect() -> duckdb.DuckDBPyConnection:
 
 def _stream(con: duckdb.DuckDBPyConnection, query: str, params: dict[str, Any],
             batch_rows: int = BATCH_ROWS) -> Iterator[pa.RecordBatch]:
-    """Stream a query's result as Arrow record batches (DuckDB's record batch reader)."""
+    """Stream a query's result as Arrow record batches (DuckDB's record batch reader).
+
+    The reader runs in a helper thread, at most two batches ahead, so DuckDB decodes the next
+    batch while the (GIL-free) kernel works on this one; memory stays bounded by a few batches.
+    """
     reader = con.sql(query, params=params).to_arrow_reader(batch_rows)
-    yield from reader
+    q: queue.Queue[pa.RecordBatch | BaseException | None] = queue.Queue(maxsize=2)
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for batch in reader:
+                while not stop.is_set():
+                    try:
+                        q.put(batch, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(None)
+        except BaseException as exc:  # handed to the consumer, re-raised there
+            q.put(exc)
+
+    worker = threading.Thread(target=produce, name="treadmap-scan", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = q.get()
+            if item is None:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        worker.join()
 
 
 def _arrow(con: duckdb.DuckDBPyConnection, query: str,
@@ -806,7 +917,7 @@ def drop_speed_outliers(prepared: pa.Table, *, max_speed: float) -> pa.Table:
     """
     from treadmap.ingest import speed_outliers
 
-    view = pa.table({"person": prepared.column("person"), "t": prepared.column("t_us"),
+    view = pa.table({"person": prepared.column("pkey"), "t": prepared.column("t_us"),
                      "x": prepared.column("x"), "y": prepared.column("y")})
     bad = speed_outliers(view, max_speed=max_speed)
     return prepared.filter(pa.array(~bad)) if bad.any() else prepared

@@ -41,6 +41,7 @@ class RefreshResult:
     pending: list[str] = field(default_factory=list)
     digest: str | None = None
     changed: bool = False
+    changes: list[Any] = field(default_factory=list)  # drift hook: alerted ChangeEvents
 
 
 def votes_dir(state_dir: Path, day: str) -> Path:
@@ -292,6 +293,12 @@ def refresh(
     if publish:
         publish_pending(settings, result)
     return result
+
+
+# drift hook: refresh lock, `runs` record, drift → alerts → (:Change) nodes, retention
+from treadmap.schedule import guarded as _guarded  # noqa: E402  # drift hook
+
+refresh = _guarded(refresh)  # drift hook
 
 
 def load_topology(settings: Settings, epoch: str | None = None) -> Topology:

@@ -271,7 +271,7 @@ def probe(uri: str, *, auth: tuple[str, str] | None = None, timeout: float = 5.0
     try:
         with GraphDatabase.driver(
             uri, auth=auth, connection_timeout=timeout, max_connection_lifetime=60,
-            connection_acquisition_timeout=timeout,
+            connection_acquisition_timeout=timeout, notifications_min_severity="OFF",
         ) as driver, driver.session() as session:
             return bool(session.run("RETURN 1 AS ok").single(strict=True)["ok"] == 1)
     except (ServiceUnavailable, Neo4jError, OSError):
@@ -367,7 +367,7 @@ def start(
         info_path = home / "launcher.json"
         info_path.unlink(missing_ok=True)
         cmd = [
-            java, f"-Xmx{settings.neo4j.heap}", "-XX:+UseSerialGC", "-XX:TieredStopAtLevel=1",
+            java, f"-Xmx{settings.neo4j.heap}", "-XX:+UseSerialGC",
             "-Dfile.encoding=UTF-8",
             "-cp", f"{cache / 'classes'}{os.pathsep}{cache / 'lib'}/*",
             MAIN_CLASS, "--home", str(home), "--bind", settings.neo4j.bind,
@@ -454,3 +454,21 @@ def stop(settings: Settings, *, timeout: float = 60.0) -> ServerInfo | None:
             _terminate(info.pid, timeout=timeout)
         status_file(settings.state).unlink(missing_ok=True)
         return info
+
+
+def ensure_running(settings: Settings, *, console: object | None = None) -> ServerInfo | None:
+    """Start the managed server unless an external one is configured or it already runs.
+
+    Returns the managed server, or ``None`` when ``[neo4j] uri`` names an external one.
+    *console* (a ``rich`` console) receives the progress messages when given.
+    """
+    if settings.neo4j.uri:
+        return None
+    progress: Progress = _stderr
+    if console is not None and hasattr(console, "print"):
+        printer = console.print
+
+        def progress(message: str) -> None:
+            printer(message)
+
+    return start(settings, progress=progress)

@@ -14,18 +14,24 @@ from __future__ import annotations
 
 import heapq
 import math
+import re
 from dataclasses import dataclass, field
+from typing import Any
 
 import jupedsim as jps
 import numpy as np
 import numpy.typing as npt
 import shapely
+import shapely.ops
 
 from treadmap.errors import InputError
 from treadmap.simulate.geometry import Rooms, Walkable
 from treadmap.simulate.sensor import Track
 
 DAY_S = 86400.0
+#: A person the simulation loses (blocked for good) reappears at the destination after this
+#: many seconds without sightings: longer than the linkage time LT, so no link jumps a wall.
+TELEPORT_GAP_S = 10.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -38,9 +44,10 @@ class Routine:
 
     speed_min: float = 1.0
     speed_max: float = 1.4
-    radius_m: float = 0.15
-    clearance_m: float = 0.1
-    place_margin_m: float = 0.3
+    radius_m: float = 0.05
+    clearance_m: float = 0.2
+    passage_m: float = 0.3
+    place_margin_m: float = 0.15
     arrival_spread_s: float = 1800.0
     desk_dwell_mean_s: float = 2400.0
     desk_dwell_min_s: float = 120.0
@@ -56,8 +63,16 @@ class Routine:
     meeting_lead_s: float = 90.0
     desk_area_m2: float = 8.0
     max_walk_s: float = 600.0
-    dt: float = 0.05
-    record_steps: int = 2
+    route_inset_m: float = 0.08
+    corner_m: float = 0.3
+    arrive_m: float = 0.15
+    stall_s: float = 15.0
+    stall_m: float = 0.3
+    max_resumes: int = 4
+    simplify_px: float = 1.5
+    dt: float = 0.1
+    record_steps: int = 1
+    model: str = "cfsm"
 
 
 @dataclass(slots=True)
@@ -214,6 +229,15 @@ class _Person:
     meeting: _Meeting | None = None
     walk_started: float = 0.0
     tries: int = 0
+    prog_t: float = 0.0
+    prog_xy: tuple[float, float] = (0.0, 0.0)
+    resume_xy: tuple[float, float] | None = None
+    resume_at: tuple[float, float] | None = None
+    route: list[tuple[float, float]] = field(default_factory=list)
+    leg: int = 0
+    arrived: bool = False
+    resumes: int = 0
+    pausing: bool = False
     # the track under construction
     t: list[float] = field(default_factory=list)
     x: list[float] = field(default_factory=list)
@@ -248,27 +272,88 @@ class DayStats:
     stuck: int = 0
     walking_s: float = 0.0
     retries: int = 0
+    stalls: int = 0
+    recoveries: int = 0
+
+
+MODELS = ("cfsm", "avm", "sfm", "gcfm")
+
+
+def _model(name: str) -> Any:
+    """The JuPedSim operational model named ``name`` (seeded where the model is stochastic)."""
+    if name == "cfsm":
+        return jps.CollisionFreeSpeedModel()
+    if name == "avm":
+        return jps.AnticipationVelocityModel(rng_seed=1)
+    if name == "sfm":
+        return jps.SocialForceModel()
+    if name == "gcfm":
+        return jps.GeneralizedCentrifugalForceModel()
+    raise InputError(f"unknown pedestrian model {name!r} (one of {', '.join(MODELS)})")
+
+
+def _agent_parameters(name: str, **kw: Any) -> Any:
+    if name == "cfsm":
+        return jps.CollisionFreeSpeedModelAgentParameters(**kw)
+    if name == "avm":
+        return jps.AnticipationVelocityModelAgentParameters(**kw)
+    if name == "sfm":
+        return jps.SocialForceModelAgentParameters(**kw)
+    kw["v0"] = kw.pop("desired_speed")
+    kw.pop("radius")
+    return jps.GeneralizedCentrifugalForceModelAgentParameters(**kw)
 
 
 class Engine:
-    """One JuPedSim simulation on a walkable polygon, with an exit stage per place."""
+    """One JuPedSim simulation on a walkable polygon; agents steered along shortest paths.
+
+    Paths are JuPedSim navigation-mesh shortest paths (:class:`jupedsim.RoutingEngine`) on the
+    walkable polygon inset by ``route_inset_m``, so that every corner of a path lies inside
+    the area a body centre can reach; agents follow them through a direct-steering stage
+    (target = next corner), with JuPedSim's operational model resolving encounters.
+    """
 
     def __init__(self, walk: Walkable, layout: Layout, routine: Routine) -> None:
         self.walk = walk
         self.layout = layout
         self.routine = routine
-        self.sim = jps.Simulation(
-            model=jps.CollisionFreeSpeedModel(), geometry=walk.polygon, dt=routine.dt
+        self.sim = jps.Simulation(model=_model(routine.model), geometry=walk.polygon, dt=routine.dt)
+        self._inside = walk.polygon
+        shapely.prepare(self._inside)
+        self._inner = walk.polygon.buffer(-0.08)
+        # inset, then opened (slivers between nearby holes would derail the funnel algorithm)
+        inset = (
+            walk.polygon.buffer(-routine.route_inset_m, quad_segs=2)
+            .buffer(-0.05, quad_segs=2)
+            .buffer(0.05, quad_segs=2)
+            .simplify(0.01)
         )
+        parts = [g for g in shapely.get_parts(inset) if isinstance(g, shapely.Polygon)]
+        if not parts:
+            raise InputError("floor plan: walkable area too narrow for routing")
+        self._route_poly = max(parts, key=lambda g: g.area)
+        shapely.prepare(self._route_poly)
+        self.router = jps.RoutingEngine(self._route_poly)
+        self.stage = self.sim.add_direct_steering_stage()
+        self.journey = self.sim.add_journey(jps.JourneyDescription([self.stage]))
         self._events: list[tuple[float, int, int]] = []
         self._seq = 0
-        self.journey: list[int] = []
-        self.stage: list[int] = []
-        h = 0.2
-        for x, y in layout.places:
-            st = self.sim.add_exit_stage(shapely.box(x - h, y - h, x + h, y + h))
-            self.stage.append(st)
-            self.journey.append(self.sim.add_journey(jps.JourneyDescription([st])))
+
+    def path(self, a: tuple[float, float], b: tuple[float, float]) -> list[tuple[float, float]]:
+        """Corners of the shortest walk from ``a`` to ``b`` (without ``a``, ending at ``b``)."""
+        sa, sb = self._snap(a), self._snap(b)
+        corners = [(float(x), float(y)) for x, y in self.router.compute_waypoints(sa, sb)][1:]
+        if not corners or math.hypot(corners[-1][0] - b[0], corners[-1][1] - b[1]) > 1e-9:
+            corners.append(b)
+        if math.hypot(sa[0] - a[0], sa[1] - a[1]) > 1e-9:
+            corners.insert(0, sa)
+        return corners
+
+    def _snap(self, q: tuple[float, float]) -> tuple[float, float]:
+        if shapely.contains_xy(self._route_poly, q[0], q[1]):
+            return q
+        near = shapely.ops.nearest_points(self._route_poly.buffer(-0.01), shapely.Point(q))[0]
+        return (float(near.x), float(near.y))
 
     # ----------------------------------------------------------------- routine decisions
     def _plan_day(self, people: int, duration: float, rng: np.random.Generator) -> list[_Meeting]:
@@ -376,7 +461,12 @@ class Engine:
         hard_end = duration + 1800.0
         while True:
             if walking:
-                sim.iterate(r.record_steps)
+                try:
+                    sim.iterate(r.record_steps)
+                except RuntimeError as exc:
+                    # an agent was pushed out of the walkable area: take it out, put it back inside
+                    self._recover(persons, walking, stats, str(exc))
+                    continue
                 now += step_s
                 stats.walking_s += step_s
                 present: set[int] = set()
@@ -386,10 +476,37 @@ class Engine:
                     p = persons[walking[aid]]
                     x, y = a.position
                     p.vertex(now, (x, y), False)
+                    tx, ty = p.route[p.leg]
+                    if math.hypot(tx - x, ty - y) <= (
+                        r.arrive_m if p.leg == len(p.route) - 1 else r.corner_m
+                    ):
+                        if p.leg == len(p.route) - 1:
+                            p.arrived = True
+                            sim.mark_agent_for_removal(aid)
+                            continue
+                        p.leg += 1
+                        a.target = p.route[p.leg]
                     if now - p.walk_started > r.max_walk_s or now > hard_end:
                         sim.mark_agent_for_removal(aid)
+                    elif now - p.prog_t >= r.stall_s:
+                        # deadlock (two bodies in a narrow gap): step out, wait, step back in
+                        if math.hypot(x - p.prog_xy[0], y - p.prog_xy[1]) < r.stall_m:
+                            if p.resumes < r.max_resumes:  # else: moved on without walking
+                                p.pausing = True
+                            sim.mark_agent_for_removal(aid)
+                        p.prog_t, p.prog_xy = now, (x, y)
                 for aid in [a for a in walking if a not in present]:
-                    self._arrive(persons[walking.pop(aid)], now, duration, stats)
+                    p = persons[walking.pop(aid)]
+                    if p.pausing:
+                        p.pausing = False
+                        p.resumes += 1
+                        stats.stalls += 1
+                        p.resume_xy = p.resume_at or (p.x[-1], p.y[-1])
+                        p.resume_at = None
+                        self._push(now + float(p.rng.uniform(1.0, 4.0)), p.idx)
+                    else:
+                        self._arrive(p, now, duration, stats)
+                        p.arrived = False
             elif events:
                 now = max(now, events[0][0])
             else:
@@ -406,51 +523,103 @@ class Engine:
         return tracks, [p.rooms_visited for p in persons], stats
 
     def _depart(self, p: _Person, now: float, duration: float, stats: DayStats) -> int | None:
-        """Put person ``p`` into the simulation towards their next place (None = retry later)."""
+        """Put person ``p`` into the simulation towards their next place.
+
+        Returns the agent id, ``None`` to retry a second later (start blocked by another
+        body), or -1 when the person was moved without walking (blocked for too long).
+        """
         lay = self.layout
-        if p.purpose == "out":
+        resuming = p.resume_xy is not None
+        if resuming:
+            dest, purpose = p.dest, p.dest_purpose
+        elif p.purpose == "out":
             dest, purpose = p.desk, "desk"
         else:
             if p.dest < 0:
                 p.dest, p.dest_purpose = self._choose_next(p, now)
             dest, purpose = p.dest, p.dest_purpose
-        if dest == p.place:  # nothing to walk: stay a little longer
-            p.dest = -1
-            return None
-        start = lay.places[p.place]
-        params = jps.CollisionFreeSpeedModelAgentParameters(
+            if dest == p.place:  # nothing to walk: stay a little longer
+                p.dest = -1
+                return None
+        start = p.resume_xy if p.resume_xy is not None else lay.places[p.place]
+        params = _agent_parameters(
+            self.routine.model,
             position=start,
-            journey_id=self.journey[dest],
-            stage_id=self.stage[dest],
+            journey_id=self.journey,
+            stage_id=self.stage,
             desired_speed=p.speed,
             radius=self.routine.radius_m,
         )
         try:
+            route = self.path(start, lay.places[dest])
             aid = int(self.sim.add_agent(params))
+            p.route, p.leg = route, 0
+            self.sim.agent(aid).target = route[0]
         except RuntimeError:
             stats.retries += 1
             p.tries += 1
-            if p.tries < 300:
+            if p.tries < (30 if resuming else 300):
                 return None
-            aid = -1  # never got in (blocked start): teleport
+            aid = -1  # never got in: move the person without walking
         p.tries = 0
-        if p.purpose != "out" and now > p.dwell_start:
-            p.starts.append(p.dwell_start)
-            p.vertex(p.dwell_start, start, p.dwell_seated)
-            p.vertex(now, start, p.dwell_seated)
-            p.ends.append(now)
-        p.dest, p.dest_purpose = dest, purpose
-        p.walk_started = now
-        stats.trips += 1
-        if aid < 0:
+        p.prog_t, p.prog_xy = now, start
+        if resuming:
+            p.resume_xy = None
+            if aid >= 0:
+                return aid
             stats.stuck += 1
-            end = self._settle(p, now + 1.0, duration)
-            if end is not None:
-                self._push(end, p.idx)
-            return -1
-        p.starts.append(now)
-        p.vertex(now, start, False)
-        return aid
+            p.ends.append(p.t[-1])
+        else:
+            if p.purpose != "out" and now > p.dwell_start:
+                p.starts.append(p.dwell_start)
+                p.vertex(p.dwell_start, start, p.dwell_seated)
+                p.vertex(now, start, p.dwell_seated)
+                p.ends.append(now)
+            p.dest, p.dest_purpose = dest, purpose
+            p.walk_started = now
+            p.resumes = 0
+            stats.trips += 1
+            if aid >= 0:
+                p.starts.append(now)
+                p.vertex(now, start, False)
+                return aid
+            stats.stuck += 1
+        end = self._settle(p, now + TELEPORT_GAP_S, duration)
+        if end is not None:
+            self._push(end, p.idx)
+        return -1
+
+    def _recover(
+        self, persons: list[_Person], walking: dict[int, int], stats: DayStats, message: str
+    ) -> None:
+        """Pause the agents JuPedSim moved (or would move) out of the walkable polygon.
+
+        Each is resumed a few seconds later at the nearest point well inside the polygon.
+        """
+        found = re.search(r"Point \(([-0-9.e+]+), ([-0-9.e+]+)\)", message)
+        bad = (float(found.group(1)), float(found.group(2))) if found else None
+        culprits: set[int] = set()
+        best, best_d = -1, math.inf
+        for a in self.sim.agents():
+            x, y = a.position
+            if not shapely.contains_xy(self._inside, x, y):
+                culprits.add(a.id)
+            if bad is not None:
+                d = math.hypot(x - bad[0], y - bad[1])
+                if d < best_d:
+                    best, best_d = a.id, d
+        if best >= 0 and best_d < 1.0:
+            culprits.add(best)
+        if not culprits:
+            raise InputError(f"JuPedSim failed on a step: {message}")
+        for aid in sorted(culprits):
+            x, y = self.sim.agent(aid).position
+            p = persons[walking[aid]]
+            q = shapely.ops.nearest_points(self._inner, shapely.Point(x, y))[0]
+            self.sim.mark_agent_for_removal(aid)
+            p.pausing = True
+            p.resume_at = (float(q.x), float(q.y))
+        stats.recoveries += 1
 
     def _push(self, t: float, person: int) -> None:
         heapq.heappush(self._events, (t, self._seq, person))
@@ -459,14 +628,14 @@ class Engine:
     def _arrive(self, p: _Person, now: float, duration: float, stats: DayStats) -> None:
         dest_xy = self.layout.places[p.dest]
         x_last, y_last = p.x[-1], p.y[-1]
-        if math.hypot(dest_xy[0] - x_last, dest_xy[1] - y_last) <= 0.45:
+        if p.arrived:
             p.vertex(now, dest_xy, False)
             p.ends.append(now)
             at = now
         else:  # removed before reaching the place (stuck): break the track, jump there
             stats.stuck += 1
             p.ends.append(p.t[-1])
-            at = now + 1.0
+            at = now + TELEPORT_GAP_S
         end = self._settle(p, at, duration)
         if end is not None:
             self._push(end, p.idx)

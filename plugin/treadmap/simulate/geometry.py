@@ -70,8 +70,10 @@ def mask_to_polygon(mask: BoolMask, resolution: float) -> shapely.Geometry:
     r_start, c_start = np.nonzero(d == 1)
     r_end, c_end = np.nonzero(d == -1)
     # np.nonzero is row-major, so starts and ends pair up run by run.
+    # y of the top edge computed from its own integer so neighbouring rows share exact edges
     y0 = (rows - r_start - 1) * resolution
-    boxes = shapely.box(c_start * resolution, y0, c_end * resolution, y0 + resolution)
+    y1 = (rows - r_start) * resolution
+    boxes = shapely.box(c_start * resolution, y0, c_end * resolution, y1)
     return shapely.union_all(boxes)
 
 
@@ -80,13 +82,16 @@ def build_walkable(
     resolution: float,
     *,
     clearance_m: float = 0.1,
+    passage_m: float = 0.35,
     simplify_px: float = 0.75,
     min_hole_m2: float = 0.0,
 ) -> Walkable:
     """Walkable polygon of a floor plan for JuPedSim.
 
     The free mask is eroded by ``clearance_m`` (a margin between a body's centre line and walls,
-    on top of the agent radius JuPedSim keeps itself), the largest 4-connected component kept
+    on top of the agent radius JuPedSim keeps itself), opened by a disk of diameter
+    ``passage_m`` (slots a body cannot pass, e.g. between chairs, are closed: JuPedSim's router
+    would otherwise send agents into them), the largest 4-connected component kept
     (a simulation needs one connected walkable area), polygonised exactly on pixel edges, and
     simplified by at most ``simplify_px`` pixels with topology preserved, so that an opening
     ``w`` wide stays at least ``w - 2·clearance_m - 2·simplify_px·resolution`` wide.
@@ -97,8 +102,9 @@ def build_walkable(
         ``free[row, col]``, True where people can stand (a furnished plan keeps furniture out).
     resolution : float
         Metres per pixel.
-    clearance_m, simplify_px, min_hole_m2 : float, keyword-only
-        Erosion radius, simplification tolerance and the smallest obstacle hole kept.
+    clearance_m, passage_m, simplify_px, min_hole_m2 : float, keyword-only
+        Erosion radius, narrowest passage kept (for the agents' bodies), simplification
+        tolerance in pixels and the smallest obstacle hole kept.
 
     Raises
     ------
@@ -107,6 +113,9 @@ def build_walkable(
     """
     r_px = int(round(clearance_m / resolution))
     eroded = ndi.binary_erosion(free, structure=disk(r_px)) if r_px > 0 else free.copy()
+    o_px = int(round(passage_m / 2.0 / resolution))
+    if o_px > 0:
+        eroded = ndi.binary_opening(eroded, structure=disk(o_px))
     main = largest_component(eroded)
     if main.sum() < 100:
         raise InputError("floor plan: no walkable area left after eroding by the body clearance")

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
 from skimage.draw import line as draw_line
 
 from treadmap.topology.skeleton import Skeleton
@@ -120,6 +122,29 @@ def _side_maxima(start: int, nbrs: list[list[int]], c: npt.NDArray[np.float64],
     return out
 
 
+def _suppress(cand: npt.NDArray[np.int64], pixels: npt.NDArray[np.int64],
+              c: npt.NDArray[np.float64], nx_: int, res: float) -> npt.NDArray[np.int64]:
+    """Non-minimum suppression: keep a candidate only if no lower (or equal, earlier) candidate
+    lies within its own clearance plus two pixels — one point per bottleneck."""
+    if len(cand) == 0:
+        return cand
+    js, is_ = np.divmod(pixels[cand], nx_)
+    pts = np.stack([js, is_], 1).astype(np.float64)
+    tree = cKDTree(pts)
+    order = np.lexsort((pixels[cand], c[cand]))
+    alive = np.ones(len(cand), dtype=bool)
+    kept = np.zeros(len(cand), dtype=bool)
+    for k in order.tolist():
+        if not alive[k]:
+            continue
+        kept[k] = True
+        r = c[cand[k]] / res + 2.0
+        for m in tree.query_ball_point(pts[k], r):
+            if m != k:
+                alive[m] = False
+    return cand[kept]
+
+
 def critical_points(
     g: nx.MultiGraph, skel: Skeleton, free: BoolArray, res: float, *, max_clearance: float,
     window: float | None = None, reach: float | None = None, min_rise: float | None = None,
@@ -133,29 +158,34 @@ def critical_points(
     by at least *min_rise* (default two pixels) within *reach* metres (default ``4 ·
     max_clearance``) — so a flat corridor does not give a point per pixel.
     """
-    from treadmap.topology.graph import prune
-
     win = max_clearance if window is None else window
     far = 4.0 * max_clearance if reach is None else reach
     rise = 2.0 * res if min_rise is None else min_rise
     ny, nx_ = free.shape
-    pruned = prune(g)
-    parts = [d["pixels"] for _, _, d in pruned.edges(data=True)]
+    parts = [d["pixels"] for _, _, d in g.edges(data=True)]
     if not parts:
         return []
     pixels = np.unique(np.concatenate(parts))
     c = skel.clearance.ravel()[pixels]
     src, dst = _pixel_graph(pixels, nx_)
-    # geodesic minimum filter along the skeleton
-    m = c.copy()
-    for _ in range(max(1, int(np.ceil(win / res)))):
-        m2 = m.copy()
-        np.minimum.at(m2, src, m[dst])
-        m = m2
-    deg = np.bincount(src, minlength=len(pixels))
-    cand = np.flatnonzero((c <= m + 1e-9) & (c <= max_clearance) & (deg == 2))
-    if len(cand) == 0:
+    # local minima along each skeleton chain (window clipped at the chain's ends)
+    w = max(1, int(np.ceil(win / res)))
+    cand_pix: list[int] = []
+    clear_flat = skel.clearance.ravel()
+    for _, _, d in sorted(g.edges(data=True), key=lambda e: (int(e[2]["pixels"][0]),
+                                                          int(e[2]["pixels"][-1]))):
+        chain = d["pixels"]
+        if len(chain) < 3:
+            continue
+        cc = clear_flat[chain]
+        mn = ndi.minimum_filter1d(cc, size=2 * w + 1, mode="nearest")
+        hit = np.flatnonzero((cc <= mn + 1e-9) & (cc <= max_clearance))
+        hit = hit[(hit > 0) & (hit < len(chain) - 1)]
+        cand_pix += chain[hit].tolist()
+    if not cand_pix:
         return []
+    cand = np.unique(np.searchsorted(pixels, np.asarray(cand_pix, dtype=np.int64)))
+    cand = _suppress(cand, pixels, c, nx_, res)
     nbrs: list[list[int]] = [[] for _ in range(len(pixels))]
     for a, b in zip(src.tolist(), dst.tolist(), strict=True):
         nbrs[a].append(b)
@@ -182,18 +212,25 @@ def critical_points(
 
 def dedupe(points: list[CriticalPoint], res: float) -> list[CriticalPoint]:
     """Drop critical points lying within the opening of a narrower one (same bottleneck)."""
+    if not points:
+        return []
     order = sorted(range(len(points)), key=lambda k: (points[k].clearance, points[k].p))
+    pts = np.array([points[k].p for k in range(len(points))], dtype=np.float64)
+    tree = cKDTree(pts)
+    gone = np.zeros(len(points), dtype=bool)
     kept: list[CriticalPoint] = []
+    cmax = max(c.clearance for c in points)
     for k in order:
+        if gone[k]:
+            continue
         c = points[k]
-        clash = False
-        for o in kept:
-            dist = np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * res
-            if dist < max(o.clearance, c.clearance) + 2 * res:
-                clash = True
-                break
-        if not clash:
-            kept.append(c)
+        kept.append(c)
+        for m in tree.query_ball_point(pts[k], (max(c.clearance, cmax) + 2 * res) / res):
+            if m != k and not gone[m]:
+                o = points[m]
+                dist = np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * res
+                if dist < max(o.clearance, c.clearance) + 2 * res:
+                    gone[m] = True
     kept.sort(key=lambda c: c.p)
     return kept
 

@@ -103,6 +103,12 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     return res
 
 
+def space_sub(space: Space, box: tuple[slice, slice]) -> Space:
+    """The geometry of a sub-window of *space* (free mask only)."""
+    return Space(free=space.free[box], res=space.res,
+                 x0=space.x0 + box[1].start * space.res, y0=space.y0 + box[0].start * space.res)
+
+
 def _xy(space: Space, pix: tuple[int, int] | tuple[float, float]) -> tuple[float, float]:
     x, y = space.to_xy(pix[0], pix[1])
     return float(x), float(y)
@@ -118,12 +124,17 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
     id_of: dict[int, str] = {}
     used: set[str] = set()
     nxp = rooms.shape[1]
+    boxes = ndi.find_objects(rooms)
     for lb in labels:
-        mask = rooms == lb
+        box = boxes[lb - 1]
+        assert box is not None
+        sub = space_sub(space, box)
+        mask = rooms[box] == lb
         flat = np.flatnonzero(mask.ravel())
-        c = clear.ravel()[flat]
+        c = clear[box].ravel()[flat]
         rep = int(flat[np.lexsort((flat, -c))[0]])
-        x, y = _xy(space, divmod(rep, nxp))
+        rj, ri = divmod(rep, mask.shape[1])
+        x, y = _xy(space, (rj + box[0].start, ri + box[1].start))
         rid = stable_id("R", x, y)
         k = 1
         while rid in used:
@@ -131,15 +142,15 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
             rid = f"{stable_id('R', x, y)}.{k}"
         used.add(rid)
         id_of[lb] = rid
-        poly = mask_polygon(mask, space)
+        poly = mask_polygon(mask, sub)
         area = float(mask.sum() * space.res * space.res)
         width = 2.0 * float(c.max())
         elong = area / max(width * width, 1e-9)
         stats = {"max_clearance_m": float(c.max()), "elongation": float(elong)}
         if space.dwell is not None:
-            stats["dwell"] = float(space.dwell[mask].sum())
+            stats["dwell"] = float(space.dwell[box][mask].sum())
         if space.flow is not None:
-            stats["flow"] = float(space.flow[mask].sum())
+            stats["flow"] = float(space.flow[box][mask].sum())
         kind = "corridor" if elong >= CORRIDOR_ELONGATION else "room"
         regions.append(Region(id=rid, polygon=poly, area_m2=area, kind=kind, stats=stats))
     doorways: list[Doorway] = []
@@ -147,10 +158,8 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
     for k in res.partition.doors:
         cut = res.partition.cuts[k]
         p = cut.point
-        ra, rb = int(rooms[p.q1] if False else 0), 0
-        del ra, rb
-        a = id_of.get(int(res.partition.rooms[res.partition.candidates == cut.a][0]))
-        b = id_of.get(int(res.partition.rooms[res.partition.candidates == cut.b][0]))
+        a = id_of.get(int(res.partition.room_of[cut.a]))
+        b = id_of.get(int(res.partition.room_of[cut.b]))
         if a is None or b is None or a == b:
             continue
         q1, q2 = _xy(space, p.q1), _xy(space, p.q2)

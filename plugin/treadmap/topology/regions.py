@@ -59,6 +59,7 @@ class Partition:
     rooms: npt.NDArray[np.int32]
     cuts: list[Cut]
     doors: list[int] = field(default_factory=list)
+    room_of: npt.NDArray[np.int32] = field(default_factory=lambda: np.zeros(1, np.int32))
 
 
 def cut_regions(space: Space, points: list[CriticalPoint]) -> tuple[npt.NDArray[np.int32], list[Cut]]:
@@ -200,7 +201,9 @@ def decide(
             c.door = True
             c.confidence = float(min(1.0, max(0.0, doorness(c) - 0.5)))
             doors.append(k)
-    return Partition(candidates=labels, rooms=rooms.astype(np.int32), cuts=cuts, doors=doors)
+    roots_of[0] = 0
+    return Partition(candidates=labels, rooms=rooms.astype(np.int32), cuts=cuts, doors=doors,
+                     room_of=roots_of)
 
 
 def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPolygon:

@@ -1,0 +1,59 @@
+"""The topology stage (paper §5): from linked cells to rooms, doorways, routes and objects.
+
+Public API
+----------
+build_topology(ld, *, settings=None) -> Topology
+    Movement mode: Linkage Diagram → filled linked space → skeleton → critical lines → rooms.
+analyse_diagram(ld, *, settings=None) -> TopologyResult
+    The same, returning every intermediate product (raster, skeleton, graphs, critical points,
+    partition) for figures and routes; ``result.topology`` is what :func:`build_topology` returns.
+segment_plan(plan, *, settings=None) -> Topology / analyse_plan(plan, ...) -> TopologyResult
+    Map mode: the same stages on an occupancy-map image.
+shortest_cell_route(ld, start_xy, goal_xy) -> Route
+    Dijkstra over linked edges (§5).
+backbone_route(result, start_xy, goal_xy) -> Route
+    Point → skeleton → along it → destination, clear of obstacles (§5).
+
+:attr:`Topology.meta` holds only JSON-safe summary values (mode, resolution, counts); the raster
+products live on :class:`TopologyResult`. ``treadmap.topology.figures.render_topology`` accepts a
+:class:`TopologyResult` (or recomputes it from ``ld=`` / ``plan=``).
+"""
+
+from __future__ import annotations
+
+from treadmap.config import TopologySettings
+from treadmap.model import LinkageDiagram, Topology
+from treadmap.topology.linked import free_space_estimate, linked_space
+from treadmap.topology.mapmode import analyse_plan, plan_space, segment_plan
+from treadmap.topology.pipeline import TopologyResult, analyse
+from treadmap.topology.routes import Route, backbone_route, shortest_cell_route
+from treadmap.topology.space import Space
+
+__all__ = [
+    "Route",
+    "Space",
+    "TopologyResult",
+    "analyse",
+    "analyse_diagram",
+    "analyse_plan",
+    "backbone_route",
+    "build_topology",
+    "free_space_estimate",
+    "linked_space",
+    "plan_space",
+    "segment_plan",
+    "shortest_cell_route",
+]
+
+
+def analyse_diagram(ld: LinkageDiagram, *,
+                    settings: TopologySettings | None = None) -> TopologyResult:
+    """Every product of the topology stage in movement mode (see :class:`TopologyResult`)."""
+    door_width = float(getattr(settings, "door_width", 1.5)) if settings is not None else 1.5
+    space = free_space_estimate(ld, door_width=door_width)
+    return analyse(space, settings=settings, mode="movement")
+
+
+def build_topology(ld: LinkageDiagram, *, settings: TopologySettings | None = None) -> Topology:
+    """Rooms, doorways, objects and backbone from a thresholded Linkage Diagram (paper §5)."""
+    return analyse_diagram(ld, settings=settings).topology

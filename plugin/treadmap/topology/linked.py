@@ -1,0 +1,230 @@
+"""Linked space: the Linkage Diagram as a sub-cell raster (paper §5, Figures 5 and 8).
+
+The raster is the *doubled lattice* of the cell grid, pixel size ``cell / 2``: pixel ``(2j+1, 2i+1)``
+is cell ``(i, j)``, pixel ``(2j+1, 2i+2)`` the edge between cells ``(i, j)`` and ``(i+1, j)``,
+pixel ``(2j+2, 2i+1)`` the edge to ``(i, j+1)``, and even/even pixels the corners between four
+cells. In :func:`linked_space` (the paper's construction) a cell is free when it has a linked
+edge and an edge pixel is free only when its edge is linked, so a wall between two visited cells
+with no link is an obstacle (Figure 5); unlinked space is occupied.
+
+The thresholded links of a working week form a net of one-cell tracks, not free space. Before
+the skeleton, :func:`free_space_estimate` turns them into a filled estimate:
+
+* **Trusted links.** A link through a wall (reflection outliers, obstruction gaps) is rare and
+  comes from one person; an edge is trusted when at least ``min_persons`` people voted for it.
+* **Seen space.** A cell where people were sighted repeatedly is free (seated, standing); links
+  fill the dead spots between sightings (paper §4).
+* **Walls.** An edge between two cells both crossed by trusted links but with no vote at all is
+  a wall: people walk on both sides and never through it.
+* **Closing** at a scale below the door width fills the gaps between tracks (a room's
+  interior) but cannot open a door that is not there; walls are re-imposed afterwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage as ndi
+
+from treadmap.errors import TopologyError
+from treadmap.model import DIR_E, LinkageDiagram
+from treadmap.topology.space import Space
+
+
+@dataclass(slots=True)
+class CellLayers:
+    """Dense per-cell and per-edge arrays of a Linkage Diagram, indexed ``[j, i]`` (y, x).
+
+    ``i0``, ``j0`` are the cell indices of element ``[0, 0]``. ``e_*`` describe the edge from
+    ``(i, j)`` to ``(i+1, j)``, ``n_*`` the edge to ``(i, j+1)``.
+    """
+
+    i0: int
+    j0: int
+    e_linked: npt.NDArray[np.bool_]
+    n_linked: npt.NDArray[np.bool_]
+    e_votes: npt.NDArray[np.float64]
+    n_votes: npt.NDArray[np.float64]
+    e_persons: npt.NDArray[np.float64]
+    n_persons: npt.NDArray[np.float64]
+    sightings: npt.NDArray[np.float64]
+    z: npt.NDArray[np.float64]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)`` cells."""
+        return (int(self.sightings.shape[0]), int(self.sightings.shape[1]))
+
+
+def cell_layers(ld: LinkageDiagram, *, margin: int = 2) -> CellLayers:
+    """Scatter the sparse Linkage Diagram into dense arrays with *margin* empty cells around."""
+    ix = np.asarray(ld.ix, dtype=np.int64)
+    iy = np.asarray(ld.iy, dtype=np.int64)
+    cx = np.asarray(ld.cell_ix, dtype=np.int64)
+    cy = np.asarray(ld.cell_iy, dtype=np.int64)
+    if len(ix) == 0 and len(cx) == 0:
+        raise TopologyError("the Linkage Diagram is empty: no votes and no sightings")
+    allx = np.concatenate([ix, ix + 1, cx])
+    ally = np.concatenate([iy, iy + 1, cy])
+    i0 = int(allx.min()) - margin
+    j0 = int(ally.min()) - margin
+    nx_ = int(allx.max()) - i0 + 1 + margin
+    ny = int(ally.max()) - j0 + 1 + margin
+    z = np.zeros((ny, nx_))
+    layers = CellLayers(
+        i0=i0, j0=j0,
+        e_linked=np.zeros((ny, nx_), bool), n_linked=np.zeros((ny, nx_), bool),
+        e_votes=z.copy(), n_votes=z.copy(), e_persons=z.copy(), n_persons=z.copy(),
+        sightings=z.copy(), z=np.full((ny, nx_), np.nan),
+    )
+    d = np.asarray(ld.dir)
+    e = d == DIR_E
+    jj, ii = iy - j0, ix - i0
+    votes = np.asarray(ld.votes, dtype=np.float64)
+    persons = np.asarray(ld.persons, dtype=np.float64)
+    linked = np.asarray(ld.linked, dtype=bool)
+    layers.e_votes[jj[e], ii[e]] = votes[e]
+    layers.n_votes[jj[~e], ii[~e]] = votes[~e]
+    layers.e_persons[jj[e], ii[e]] = persons[e]
+    layers.n_persons[jj[~e], ii[~e]] = persons[~e]
+    layers.e_linked[jj[e], ii[e]] = linked[e]
+    layers.n_linked[jj[~e], ii[~e]] = linked[~e]
+    if len(cx):
+        layers.sightings[cy - j0, cx - i0] = np.asarray(ld.sightings, dtype=np.float64)
+        if len(ld.z_mean) == len(cx):
+            layers.z[cy - j0, cx - i0] = np.asarray(ld.z_mean, dtype=np.float64)
+    return layers
+
+
+def _incident(e: npt.NDArray[np.bool_], n: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """Cells touching at least one True edge."""
+    out = e | n
+    out[:, 1:] |= e[:, :-1]
+    out[1:, :] |= n[:-1, :]
+    return out
+
+
+def _lattice(cells: npt.NDArray[np.bool_], e_open: npt.NDArray[np.bool_],
+             n_open: npt.NDArray[np.bool_], corner: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    ny, nx_ = cells.shape
+    lat = np.zeros((2 * ny + 1, 2 * nx_ + 1), dtype=bool)
+    lat[1::2, 1::2] = cells
+    lat[1::2, 2::2] = e_open
+    lat[2::2, 1::2] = n_open
+    lat[2::2, 2::2] = corner
+    return lat
+
+
+def _space_of(layers: CellLayers, ld: LinkageDiagram, free: npt.NDArray[np.bool_]) -> Space:
+    c = ld.grid.cell
+    res = c / 2.0
+    # lattice pixel k has its centre at origin + k * c/2 relative to the first cell's corner
+    x0 = ld.grid.ox + layers.i0 * c - res / 2.0
+    y0 = ld.grid.oy + layers.j0 * c - res / 2.0
+    ny, nx_ = layers.shape
+    flow = np.zeros(free.shape)
+    flow[1::2, 2::2] = layers.e_votes
+    flow[2::2, 1::2] = layers.n_votes
+    tot = layers.e_votes + layers.n_votes
+    tot[:, 1:] += layers.e_votes[:, :-1]
+    tot[1:, :] += layers.n_votes[:-1, :]
+    flow[1::2, 1::2] = tot / 2.0
+    dwell = np.zeros(free.shape)
+    dwell[1::2, 1::2] = layers.sightings
+    z = np.full(free.shape, np.nan)
+    z[1::2, 1::2] = layers.z
+    observed = np.zeros(free.shape, dtype=bool)
+    observed[1::2, 1::2] = (layers.sightings > 0) | _incident(layers.e_votes > 0,
+                                                              layers.n_votes > 0)
+    return Space(free=free, res=res, x0=x0, y0=y0, flow=flow, dwell=dwell, z=z,
+                 observed=observed)
+
+
+def linked_space(ld: LinkageDiagram) -> Space:
+    """The paper's linked space (Figure 5): free cells have a linked edge; edges open iff linked.
+
+    A corner between four cells is free when at least three of its four edges are linked.
+    """
+    layers = cell_layers(ld)
+    e, n = layers.e_linked, layers.n_linked
+    cells = _incident(e, n)
+    corner = np.zeros_like(cells)
+    # edges around the corner (i+1/2, j+1/2): e[j, i], e[j+1, i], n[j, i], n[j, i+1]
+    cnt = (e[:-1, :-1].astype(int) + e[1:, :-1] + n[:-1, :-1] + n[:-1, 1:])
+    corner[:-1, :-1] = cnt >= 3
+    return _space_of(layers, ld, _lattice(cells, e, n, corner))
+
+
+def free_space_estimate(
+    ld: LinkageDiagram, *, door_width: float = 1.5, min_sightings: int = 3,
+    share: float = 0.2, local_m: float = 1.0, bridge_cells: int = 2,
+) -> Space:
+    """Filled free-space estimate from the Linkage Diagram (see the module docstring).
+
+    Parameters
+    ----------
+    ld : LinkageDiagram
+    door_width : float, keyword-only
+        The closing scale is a quarter of it (gaps narrower than half a door are filled).
+    min_sightings : int, keyword-only
+        Sightings that make a cell *seen*. Reflection outliers scatter single sightings over
+        metres, so a cell seen repeatedly is occupied space, not an artefact.
+    share, local_m : float, keyword-only
+        A linked edge is trusted when its votes reach ``share`` of the strongest linked edge
+        within ``local_m`` metres. A link through a wall (an outlier's out-and-back, a corner
+        cut while unseen) is weak compared with the traffic it radiates from.
+    """
+    layers = cell_layers(ld)
+    seen = layers.sightings >= min_sightings
+    # a link is trusted when it carries a fair share of the strongest traffic near it: links
+    # through walls (outliers' out-and-back lines, corners cut while unseen) are weak echoes of
+    # the busy places they radiate from
+    rad = max(1, int(round(local_m / ld.grid.cell)))
+    yy, xx = np.mgrid[-rad:rad + 1, -rad:rad + 1]
+    fp = (xx * xx + yy * yy) <= rad * rad
+    ve = np.where(layers.e_linked, layers.e_votes, 0.0)
+    vn = np.where(layers.n_linked, layers.n_votes, 0.0)
+    local = ndi.maximum_filter(np.maximum(ve, vn), footprint=fp, mode="constant")
+    e_tr = layers.e_linked & (ve >= share * local)
+    n_tr = layers.n_linked & (vn >= share * local)
+    walked = _incident(e_tr, n_tr)
+    # links bridge dead spots next to seen space (a dead spot is ~1 m across: one or two cells
+    # from either side), they do not make free space on their own far from any sighting
+    near_seen = ndi.binary_dilation(seen, iterations=bridge_cells)
+    cells = seen | (walked & near_seen)
+    # keep only pieces holding seen cells (strong links alone far from any sighting are suspect)
+    lab, nlab = ndi.label(cells)
+    if nlab:
+        keep = np.zeros(nlab + 1, dtype=bool)
+        keep[np.unique(lab[seen])] = True
+        keep[0] = False
+        cells = keep[lab]
+    # walls: both cells seen or walked, and (almost) nobody crossed the edge between them
+    any_e = layers.e_linked
+    any_n = layers.n_linked
+    e_wall = np.zeros_like(e_tr)
+    n_wall = np.zeros_like(n_tr)
+    e_wall[:, :-1] = cells[:, :-1] & cells[:, 1:] & ~any_e[:, :-1]
+    n_wall[:-1, :] = cells[:-1, :] & cells[1:, :] & ~any_n[:-1, :]
+    e_open = np.zeros_like(e_tr)
+    n_open = np.zeros_like(n_tr)
+    e_open[:, :-1] = cells[:, :-1] & cells[:, 1:] & ~e_wall[:, :-1]
+    n_open[:-1, :] = cells[:-1, :] & cells[1:, :] & ~n_wall[:-1, :]
+    corner = np.zeros_like(cells)
+    quad = cells[:-1, :-1] & cells[:-1, 1:] & cells[1:, :-1] & cells[1:, 1:]
+    walls_here = e_wall[:-1, :-1] | e_wall[1:, :-1] | n_wall[:-1, :-1] | n_wall[:-1, 1:]
+    corner[:-1, :-1] = quad & ~walls_here
+    lat = _lattice(cells, e_open, n_open, corner)
+    wall_lat = _lattice(np.zeros_like(cells), e_wall, n_wall, np.zeros_like(cells))
+    zero = np.zeros_like(cells)
+    corners = _lattice(zero, zero, zero, np.ones_like(cells))
+    wall_lat |= ndi.binary_dilation(wall_lat, structure=np.ones((3, 3), bool)) & corners
+    res = ld.grid.cell / 2.0
+    r = max(1, int(np.floor(door_width / 4.0 / res)))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    disk = (xx * xx + yy * yy) <= r * r
+    closed = ndi.binary_closing(np.pad(lat, r + 1), structure=disk)[r + 1:-r - 1, r + 1:-r - 1]
+    free = (closed | lat) & ~wall_lat
+    return _space_of(layers, ld, free)

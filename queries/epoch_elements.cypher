@@ -1,0 +1,31 @@
+// epoch_elements — the full live content of one published epoch, for epoch_diff (drift) and for
+// rebuilding a Topology from the graph.
+// Parameters: $epoch (epoch id). Returns one row {epoch, validFrom, validTo, spaces, doorways,
+// objects, waypoints, paths} (lists of maps) or no row for an unknown/incomplete epoch.
+MATCH (e:Epoch {id: $epoch}) WHERE e.complete
+CALL (e) {
+  MATCH (s:Space)-[:IN_EPOCH]->(e) WHERE s.version = e.version
+  RETURN collect(s {.id, .label, .kind, .areaM2, .confidence, .polygon, .stats}) AS spaces
+}
+CALL (e) {
+  MATCH (d:Doorway)-[:IN_EPOCH]->(e) WHERE d.version = e.version
+  RETURN collect(d {.id, .line, .widthM, .clearanceM, .confidence, .flow, .spaces,
+                    x: d.position.x, y: d.position.y}) AS doorways
+}
+CALL (e) {
+  MATCH (o:Object)-[:IN_EPOCH]->(e) WHERE o.version = e.version
+  RETURN collect(o {.id, .kind, .polygon, .sizeM, .orientationDeg, .meanHeightM, .space,
+                    x: o.position.x, y: o.position.y}) AS objects
+}
+CALL (e) {
+  MATCH (w:Waypoint)-[:IN_EPOCH]->(e) WHERE w.version = e.version
+  RETURN collect(w {.id, .clearanceM, .space, x: w.position.x, y: w.position.y}) AS waypoints
+}
+CALL (e) {
+  MATCH (a:Waypoint)-[:IN_EPOCH]->(e) WHERE a.version = e.version
+  MATCH (a)-[p:PATH]->(b:Waypoint)
+  RETURN collect({key: p.key, source: a.id, target: b.id, lengthM: p.lengthM,
+                  minClearanceM: p.minClearanceM, line: p.line}) AS paths
+}
+RETURN e.id AS epoch, e.validFrom AS validFrom, e.validTo AS validTo,
+       spaces, doorways, objects, waypoints, paths

@@ -1,0 +1,311 @@
+"""Topology stage (issue 4): synthetic canonical fixtures, determinism, graph operations, routes."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pyarrow as pa
+import pytest
+from skimage.graph import MCP_Geometric
+
+from treadmap.floorplan import FloorPlan
+from treadmap.linkage import votes_of_table
+from treadmap.model import Grid, LinkageDiagram
+from treadmap.topology import (
+    analyse_diagram,
+    analyse_plan,
+    backbone_route,
+    build_topology,
+    linked_space,
+    segment_plan,
+    shortest_cell_route,
+)
+from treadmap.topology.graph import prune, refine, simplify, skeleton_graph
+from treadmap.topology.skeleton import skeleton_of
+from treadmap.topology.space import Space
+
+RES = 0.05
+
+
+# ----------------------------------------------------------------------------------------------
+# Synthetic plans (image orientation: row 0 at the top), 0.05 m / px
+
+
+def two_rooms_plan() -> FloorPlan:
+    """Two 4 m × 4 m rooms side by side, a 0.9 m door in the 0.15 m wall between them."""
+    free = np.zeros((90, 175), dtype=bool)
+    free[5:85, 5:85] = True  # left room 4 × 4 m
+    free[5:85, 88:168] = True  # right room
+    free[36:54, 85:88] = True  # door, 18 px = 0.9 m
+    return FloorPlan(free=free, resolution=RES, name="two_rooms")
+
+
+def corridor_plan() -> FloorPlan:
+    """A 1.6 m × 18 m corridor with three 4 m × 4 m rooms off it, one 0.9 m door each."""
+    free = np.zeros((125, 370), dtype=bool)
+    free[5:37, 5:365] = True  # corridor (top), 32 px = 1.6 m high
+    for k in range(3):
+        c0 = 20 + k * 115
+        free[40:120, c0:c0 + 80] = True  # room below, wall rows 37..39
+        free[37:40, c0 + 31:c0 + 49] = True  # door 0.9 m
+    return FloorPlan(free=free, resolution=RES, name="corridor")
+
+
+def table_room_plan() -> FloorPlan:
+    """A 6 m × 5 m room with a 1.6 m × 0.8 m table in its middle."""
+    free = np.zeros((110, 130), dtype=bool)
+    free[5:105, 5:125] = True
+    free[47:63, 49:81] = False  # table 16 × 32 px
+    return FloorPlan(free=free, resolution=RES, name="table_room")
+
+
+# ----------------------------------------------------------------------------------------------
+# Synthetic sightings: people walking between random points of a plan (geodesic paths), 1 Hz
+
+
+def walk_sightings(plan: FloorPlan, *, people: int, trips: int, seed: int,
+                   seated_z: bool = False, margin_m: float = 0.3) -> pa.Table:
+    """Deterministic sightings of people walking shortest paths between random free points."""
+    rng = np.random.default_rng(seed)
+    free = plan.free
+    from scipy import ndimage as ndi
+
+    dist = ndi.distance_transform_edt(free) * plan.resolution
+    ok = dist >= margin_m
+    cost = np.where(ok, 1.0, np.inf)
+    rows, cols = np.nonzero(ok)
+    persons, ts, xs, ys, zs = [], [], [], [], []
+    for p in range(people):
+        t = 0.0
+        k = int(rng.integers(len(rows)))
+        here = (int(rows[k]), int(cols[k]))
+        for _ in range(trips):
+            k = int(rng.integers(len(rows)))
+            goal = (int(rows[k]), int(cols[k]))
+            mcp = MCP_Geometric(cost, fully_connected=True)
+            mcp.find_costs([here], [goal])
+            path = np.asarray(mcp.traceback(goal), dtype=np.float64)
+            x, y = plan.to_metres(path[:, 0], path[:, 1])
+            seg = np.hypot(np.diff(x), np.diff(y))
+            s = np.concatenate([[0.0], np.cumsum(seg)])
+            speed = 1.2
+            n = max(int(s[-1] / speed), 1)
+            at = np.linspace(0.0, s[-1], n + 1)
+            px = np.interp(at, s, x) + rng.normal(0, 0.015, n + 1)
+            py = np.interp(at, s, y) + rng.normal(0, 0.015, n + 1)
+            # dwell a while at the goal
+            dwell = int(rng.integers(5, 30))
+            px = np.concatenate([px, px[-1] + rng.normal(0, 0.015, dwell)])
+            py = np.concatenate([py, py[-1] + rng.normal(0, 0.015, dwell)])
+            z = np.full(len(px), 1.2)
+            if seated_z:
+                z[-dwell:] = 0.85
+            tt = t + np.arange(len(px), dtype=np.float64)
+            persons += [f"p{p:02d}"] * len(px)
+            ts.append(tt)
+            xs.append(px)
+            ys.append(py)
+            zs.append(z)
+            t = float(tt[-1]) + 1.0
+            here = goal
+    return pa.table({
+        "person": pa.array(persons),
+        "t": pa.array(np.concatenate(ts) + 1.7e9),
+        "x": pa.array(np.concatenate(xs)),
+        "y": pa.array(np.concatenate(ys)),
+        "z": pa.array(np.concatenate(zs)),
+    })
+
+
+def diagram_of(plan: FloorPlan, *, people: int = 6, trips: int = 25, seed: int = 1,
+               seated_z: bool = False) -> LinkageDiagram:
+    table = walk_sightings(plan, people=people, trips=trips, seed=seed, seated_z=seated_z)
+    return votes_of_table(table, grid=Grid(0.3), lt=5.0, ll=0.4, keep=0.6)
+
+
+# ----------------------------------------------------------------------------------------------
+# Map mode on the canonical fixtures
+
+
+def test_two_rooms_and_a_door_map_mode() -> None:
+    topo = segment_plan(two_rooms_plan())
+    assert len(topo.regions) == 2
+    assert len(topo.doorways) == 1
+    d = topo.doorways[0]
+    mx, my = d.midpoint
+    assert abs(mx - 4.32) < 0.3 and abs(my - 2.25) < 0.3  # door centre: x 85..88 px, rows 36..54
+    assert 0.7 <= d.width_m <= 1.1
+    assert d.clearance_m <= 0.75
+    assert set(d.connects) == {r.id for r in topo.regions}
+    for r in topo.regions:
+        assert r.area_m2 == pytest.approx(16.0, rel=0.08)
+        assert r.kind == "room"
+
+
+def test_critical_point_on_the_door() -> None:
+    res = analyse_plan(two_rooms_plan())
+    assert res.critical, "no critical point found"
+    best = min(res.critical, key=lambda c: c.clearance)
+    x, y = res.space.to_xy(*best.p)
+    assert abs(float(x) - 4.32) < 0.25 and abs(float(y) - 2.25) < 0.25
+    assert best.clearance <= 0.5
+
+
+def test_corridor_with_rooms_map_mode() -> None:
+    topo = segment_plan(corridor_plan())
+    kinds = sorted(r.kind for r in topo.regions)
+    assert kinds == ["corridor", "room", "room", "room"]
+    corridor = next(r for r in topo.regions if r.kind == "corridor")
+    assert len(topo.doorways) == 3
+    for d in topo.doorways:
+        assert corridor.id in d.connects
+        assert 0.7 <= d.width_m <= 1.1
+
+
+def test_room_with_a_table_is_one_region_with_an_object() -> None:
+    topo = segment_plan(table_room_plan())
+    assert len(topo.regions) == 1
+    assert topo.doorways == []
+    assert len(topo.objects) == 1
+    o = topo.objects[0]
+    assert o.size_m[0] == pytest.approx(1.6, abs=0.1)
+    assert o.size_m[1] == pytest.approx(0.8, abs=0.1)
+    assert o.orientation_deg == pytest.approx(0.0, abs=1.0) or o.orientation_deg == pytest.approx(
+        180.0, abs=1.0)
+    assert o.kind == "obstacle"  # no heights in map mode
+    assert o.region == topo.regions[0].id
+
+
+def test_map_mode_is_deterministic() -> None:
+    from treadmap.export import dumps, to_geojson
+
+    a = dumps(to_geojson(segment_plan(corridor_plan())))
+    b = dumps(to_geojson(segment_plan(corridor_plan())))
+    assert a == b
+
+
+# ----------------------------------------------------------------------------------------------
+# Prune and refine on known graphs (paper §5, Fig. 10)
+
+
+def _g(edges: list[tuple[int, int]]) -> nx.MultiGraph:
+    g = nx.MultiGraph()
+    for u, v in edges:
+        g.add_edge(u, v, length=1.0, min_clearance=float(u + v))
+    return g
+
+
+def test_prune_removes_end_points_only() -> None:
+    # a square 0-1-2-3 with spurs 4 (at 0) and 5-6 (at 2)
+    g = _g([(0, 1), (1, 2), (2, 3), (3, 0), (0, 4), (2, 5), (5, 6)])
+    h = prune(g)
+    assert sorted(h.nodes) == [0, 1, 2, 3, 5]
+    assert h.number_of_edges() == 5
+
+
+def test_refine_replaces_conduit_vertices_and_keeps_parallel_edges() -> None:
+    # two junctions 0 and 9 joined by two paths (a loop around a table): 0-1-2-9 and 0-3-9
+    g = _g([(0, 1), (1, 2), (2, 9), (0, 3), (3, 9), (0, 10), (0, 11), (9, 12), (9, 13)])
+    h = refine(g)
+    assert h.number_of_edges(0, 9) == 2
+    lengths = sorted(d["length"] for u, v, d in h.edges(data=True) if {u, v} == {0, 9})
+    assert lengths == [2.0, 3.0]
+    assert min(d["min_clearance"] for u, v, d in h.edges(data=True) if {u, v} == {0, 9}) == 1.0
+
+
+def test_simplify_is_refine_prune_refine() -> None:
+    # a path 0-1-2-3-4 with a branch 2-5-6: refine leaves 0-2, 2-4, 2-6; prune drops the ends;
+    # the lone junction 2 remains
+    g = _g([(0, 1), (1, 2), (2, 3), (3, 4), (2, 5), (5, 6)])
+    h = simplify(g)
+    assert sorted(h.nodes) == [2]
+    assert h.number_of_edges() == 0
+
+
+def test_skeleton_graph_of_a_ring_has_a_loop() -> None:
+    free = np.zeros((60, 60), dtype=bool)
+    free[5:55, 5:55] = True
+    free[20:40, 20:40] = False
+    sp = Space(free=free, res=0.1)
+    g = skeleton_graph(skeleton_of(sp), sp.res)
+    h = simplify(g)
+    assert nx.cycle_basis(nx.Graph(g)) or any(u == v for u, v in h.edges())
+    total = sum(d["length"] for _, _, d in g.edges(data=True))
+    assert total > 4 * 3.0  # the ring around the hole is ~ 4 × 3.5 m long
+
+
+# ----------------------------------------------------------------------------------------------
+# Movement mode
+
+
+def test_movement_two_rooms_and_a_door() -> None:
+    plan = two_rooms_plan()
+    ld = diagram_of(plan)
+    topo = build_topology(ld)
+    rooms = [r for r in topo.regions if r.area_m2 >= 4.0]
+    assert len(rooms) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    assert len(topo.doorways) >= 1
+    door = min(topo.doorways, key=lambda d: abs(d.midpoint[0] - 4.32))
+    assert abs(door.midpoint[0] - 4.32) < 0.5 and abs(door.midpoint[1] - 2.25) < 0.6
+
+
+def test_movement_is_byte_identical() -> None:
+    from treadmap.export import dumps, to_geojson
+
+    ld = diagram_of(corridor_plan(), people=4, trips=12, seed=3)
+    a = dumps(to_geojson(build_topology(ld)))
+    b = dumps(to_geojson(build_topology(ld)))
+    assert a == b
+
+
+def test_linked_space_wall_between_visited_cells_is_an_obstacle() -> None:
+    # cells (0,0) and (1,0) both linked vertically, but the edge between them is not (Fig. 5)
+    ld = LinkageDiagram(
+        grid=Grid(0.3),
+        ix=np.array([0, 1, 0], np.int32), iy=np.array([0, 0, 0], np.int32),
+        dir=np.array([1, 1, 0], np.uint8), votes=np.array([5, 5, 0], np.int64),
+        persons=np.array([2, 2, 0], np.int64), linked=np.array([True, True, False]),
+    )
+    sp = linked_space(ld)
+    j, i = sp.to_ji(0.15, 0.15)
+    j2, i2 = sp.to_ji(0.45, 0.15)
+    assert sp.free[j, i] and sp.free[j2, i2]
+    jm, im = sp.to_ji(0.30, 0.15)  # the edge pixel between them
+    assert not sp.free[jm, im]
+
+
+def test_table_from_low_sighting_heights() -> None:
+    plan = table_room_plan()
+    res = analyse_diagram(diagram_of(plan, people=6, trips=30, seed=5, seated_z=True))
+    assert res.objects, "the table was not found"
+    o = max(res.objects, key=lambda o: o.area_m2)
+    assert abs(o.centre[0] - 3.25) < 0.4 and abs(o.centre[1] - 2.75) < 0.4
+
+
+# ----------------------------------------------------------------------------------------------
+# Routes
+
+
+def test_backbone_route_avoids_obstacles() -> None:
+    res = analyse_plan(table_room_plan())
+    start, goal = (1.0, 2.75), (5.5, 2.75)  # either side of the table
+    route = backbone_route(res, start, goal)
+    sp = res.space
+    for x, y in route.coords[1:-1]:
+        j, i = sp.to_ji(x, y)
+        assert sp.free[j, i]
+    assert route.length_m > 4.5  # cannot go straight through the table
+    assert route.length_m < 9.0
+
+
+def test_shortest_cell_route_follows_links() -> None:
+    ld = diagram_of(two_rooms_plan())
+    route = shortest_cell_route(ld, (1.0, 2.25), (7.5, 2.25))
+    assert route.length_m >= 6.0
+    linked = set()
+    for ix, iy, d, k in zip(ld.ix, ld.iy, ld.dir, ld.linked, strict=True):
+        if k:
+            linked.add(((int(ix), int(iy)), (int(ix) + (d == 0), int(iy) + (d == 1))))
+    cells = [ld.grid.cell_of(x, y) for x, y in route.coords]
+    for a, b in zip(cells[:-1], cells[1:], strict=True):
+        assert (a, b) in linked or (b, a) in linked
