@@ -38,7 +38,7 @@ CACHE = Path(os.environ.get("TREADMAP_BENCH_CACHE", "/tmp/treadmap-bench"))
 SIZES = (10_000_000, 50_000_000)
 PERSONS_PER_DAY = 200
 LT, LL, CELL = 5.0, 0.4, 0.3
-GENERATOR_VERSION = 3
+GENERATOR_VERSION = 4
 
 # Office floor: a corridor y in [12, 14] along x in [0, 40]; five 8 m rooms above and below.
 ROOM_W, CORR_LO, CORR_HI, TOP = 8.0, 12.0, 14.0, 26.0
@@ -80,15 +80,21 @@ def _person_day(seed: int, start_s: float, end_s: float, out_t: npt.NDArray[np.f
         dwell = np.random.exponential(900.0 if (cx == dx and cy == dy) else 300.0)
         seated = cx == dx and cy == dy
         k = 0
+        # fidgeting: an Ornstein-Uhlenbeck drift around the spot (sd 0.12 m, 30 s time
+        # constant: leaning, turning the chair) under 3 cm positioning noise
+        ou_x = 0.0
+        ou_y = 0.0
         while k < dwell and t < end_s and n < out_t.shape[0]:
+            ou_x += -ou_x / 30.0 + np.random.normal() * 0.12 * math.sqrt(2.0 / 30.0)
+            ou_y += -ou_y / 30.0 + np.random.normal() * 0.12 * math.sqrt(2.0 / 30.0)
             if gap_left > 0:
                 gap_left -= 1
             elif np.random.random() < 0.002:
                 gap_left = np.random.randint(3, 90)
             else:
                 out_t[n] = t
-                out_x[n] = cx + np.random.normal() * 0.05
-                out_y[n] = cy + np.random.normal() * 0.05
+                out_x[n] = cx + ou_x + np.random.normal() * 0.03
+                out_y[n] = cy + ou_y + np.random.normal() * 0.03
                 out_z[n] = (1.0 if seated else 1.35) + np.random.normal() * 0.02
                 n += 1
             t += 1.0
@@ -122,11 +128,13 @@ def _person_day(seed: int, start_s: float, end_s: float, out_t: npt.NDArray[np.f
             ax, ay = wp[j, 0], wp[j, 1]
             ex, ey = wp[j + 1, 0], wp[j + 1, 1]
             length = math.hypot(ex - ax, ey - ay)
-            steps = int(length / speed)
+            steps = int(length / speed) + 2  # two extra seconds: starting up and slowing down
             for s in range(steps):
                 if t >= end_s or n >= out_t.shape[0]:
                     break
-                f = (s + 1) * speed / length
+                # smooth start/stop: distance covered follows a smoothstep over the leg
+                u = (s + 1) / steps
+                f = u * u * (3.0 - 2.0 * u)
                 if gap_left > 0:
                     gap_left -= 1
                 elif np.random.random() < 0.01:
@@ -198,6 +206,11 @@ def generate(rows: int, root: Path) -> list[Path]:
 # --------------------------------------------------------------------------------------------
 
 
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def run_votes(root: Path) -> dict[str, float]:
     """Time day_votes over every day file under *root*; returns figures as a dict."""
     from treadmap import linkage
@@ -205,22 +218,26 @@ def run_votes(root: Path) -> dict[str, float]:
 
     grid = Grid(CELL)
     files = sorted(root.glob("day=*/sightings.parquet"))
+    warm_file = root / "warmup.parquet"
+    if not warm_file.exists():
+        pq.write_table(pq.read_table(files[0]).slice(0, 10_000), warm_file)
     t0 = time.perf_counter()
-    linkage.day_votes(files[0], grid=grid, lt=LT, ll=LL)  # JIT / cache load, not timed
+    linkage.day_votes(warm_file, grid=grid, lt=LT, ll=LL)  # numba cache load, not timed
     warm = time.perf_counter() - t0
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    c0 = _cpu()
     t0 = time.perf_counter()
     rows = 0
     edges = 0
-    for f in files:
-        e, c = linkage.day_votes(f, grid=grid, lt=LT, ll=LL)
+    for e, c in linkage.days_votes(files, grid=grid, lt=LT, ll=LL, workers=2):
         rows += int(np.sum(c.column("sightings").to_numpy()))
         edges += e.num_rows
     dt = time.perf_counter() - t0
+    cpu = _cpu() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"rows": rows, "seconds": dt, "rate": rows / dt, "rss_mb": rss / 1024,
             "rss_before_mb": rss_before / 1024, "warm_s": warm, "days": len(files),
-            "edges": edges}
+            "edges": edges, "cpu_s": cpu, "load": os.getloadavg()[0]}
 
 
 # --------------------------------------------------------------------------------------------
@@ -244,7 +261,7 @@ def pandas_researcher(df: Any) -> tuple[Counter[tuple[int, int, int]], set[tuple
     links = set()
     lt_us = int(LT * 1e6)
     for person, g in df.sort_values(["person", "t"]).groupby("person", sort=False):
-        ts = g["t"].to_numpy().astype("datetime64[us]").astype(np.int64)
+        ts = g["t"].to_numpy().astype("datetime64[us]").astype(np.int64)  # naive UTC
         xs = g["x"].to_numpy()
         ys = g["y"].to_numpy()
         a = p = 0
@@ -297,7 +314,6 @@ def movingpandas_pipeline(df: Any) -> set[tuple[str, int, int]]:
     warnings.filterwarnings("ignore")
     gdf = gpd.GeoDataFrame(df[["person", "t"]].copy(),
                            geometry=gpd.points_from_xy(df["x"], df["y"]), crs=None)
-    gdf["t"] = gdf["t"].dt.tz_localize(None)
     tc = mpd.TrajectoryCollection(gdf, "person", t="t")
     tc = mpd.ObservationGapSplitter(tc).split(gap=timedelta(seconds=LT))
     tc = mpd.MinDistanceGeneralizer(tc).generalize(tolerance=LL)
@@ -316,21 +332,28 @@ def _diff(theirs: set[Any], exact: set[Any]) -> str:
 
 
 def baselines(files: list[Path], rows: int = 1_000_000) -> None:
+    """Time the pandas / LAG / movingpandas versions on the first *rows* sightings of a day."""
     import pandas as pd
 
     from treadmap import linkage
     from treadmap.model import Grid
 
-    df = pq.read_table(files[0]).slice(0, rows).to_pandas()
-    df["t"] = pd.to_datetime(df["t"], utc=True)
-    tab = pa.Table.from_pandas(df[["person", "t", "x", "y", "z"]], preserve_index=False)
-    linkage.votes_of_table(tab.slice(0, 1000), grid=Grid(CELL), lt=LT, ll=LL, keep=0.6)
+    sub = files[0].parent.parent / f"first-{rows}.parquet"
+    if not sub.exists():
+        pq.write_table(pq.read_table(files[0]).slice(0, rows), sub)
+    warm = files[0].parent.parent / "warmup.parquet"
+    linkage.day_votes(warm if warm.exists() else sub, grid=Grid(CELL), lt=LT, ll=LL)
     t0 = time.perf_counter()
-    linkage.votes_of_table(tab, grid=Grid(CELL), lt=LT, ll=LL, keep=0.6)
+    linkage.day_votes(sub, grid=Grid(CELL), lt=LT, ll=LL)
     ours = time.perf_counter() - t0
+    df = pq.read_table(sub).to_pandas()
+    df["t"] = pd.to_datetime(df["t"], utc=True).dt.tz_localize(None)
+    t0 = time.perf_counter()
     exact = _exact_links(df)
-    print(f"  1M rows, ours (votes_of_table, in-memory sort + kernel + threshold): {ours:.3f} s "
-          f"= {rows / ours / 1e6:.1f} M rows/s", flush=True)
+    ours_mem = time.perf_counter() - t0
+    print(f"  {rows:,} rows: ours from Parquet (day_votes) {ours:.3f} s = "
+          f"{rows / ours / 1e6:.1f} M rows/s; in memory with SQL sort + dedup (links_of_table) "
+          f"{ours_mem:.3f} s", flush=True)
     t0 = time.perf_counter()
     _, links = pandas_researcher(df)
     tp = time.perf_counter() - t0
@@ -339,8 +362,8 @@ def baselines(files: list[Path], rows: int = 1_000_000) -> None:
     t0 = time.perf_counter()
     lag = lag_shortcut(df)
     tl = time.perf_counter() - t0
-    print(f"  LAG shortcut (pandas): {tl:8.2f} s = {rows / tl / 1e6:5.2f} M rows/s; "
-          f"{_diff(lag, exact)}", flush=True)
+    print(f"  LAG shortcut (pandas): {tl:8.2f} s = {rows / tl / 1e6:5.2f} M rows/s, "
+          f"{tl / ours:6.0f}x slower; {_diff(lag, exact)}", flush=True)
     try:
         t0 = time.perf_counter()
         mp = movingpandas_pipeline(df)
@@ -365,8 +388,12 @@ def main() -> None:
         goal = "OK" if r["rate"] >= 15e6 else "below goal"
         print(f"  vote stage end to end from Parquet: {r['rows']:,} sightings in "
               f"{r['seconds']:.2f} s = {r['rate'] / 1e6:.1f} M sightings/s (goal >= 15: {goal}); "
-              f"peak RSS {r['rss_mb']:.0f} MB (goal < 3072 MB at 50 M); {r['days']} days, "
-              f"warm-up {r['warm_s']:.1f} s not timed", flush=True)
+              f"peak RSS {r['rss_mb']:.0f} MB (goal < 3072 MB at 50 M); {r['days']} days",
+              flush=True)
+        print(f"  CPU time {r['cpu_s']:.2f} s = {r['rows'] / r['cpu_s'] / 1e6:.1f} M sightings per "
+              f"CPU-second (x2 cores = {2 * r['rows'] / r['cpu_s'] / 1e6:.1f} M/s with the machine "
+              f"to itself); load average during the run {r['load']:.1f}; numba cache load "
+              f"{r['warm_s']:.1f} s not timed", flush=True)
     baselines(generate(SIZES[0], CACHE / f"rows={SIZES[0]}"))
 
 

@@ -82,22 +82,28 @@ def main() -> None:
             with world.connect(settings) as client:
                 client.apply_schema()
                 t0 = time.perf_counter()
-                r1 = client.publish(topo, epoch="bench-1", valid_from="2026-01-01",
-                                    valid_to="2026-01-27")
-                first = time.perf_counter() - t0
-                topo.regions[0].label = "Entrance"
+                client.publish(topo, epoch="warm-0", valid_from="2025-12-30",
+                               valid_to="2026-01-25")
+                cold = time.perf_counter() - t0
+                client.publish(topo, epoch="warm-1", valid_from="2025-12-31",
+                               valid_to="2026-01-26")
+                warm = []
+                for k in range(3):  # new epochs on a warm server
+                    topo.regions[k].label = f"Entrance {k}"
+                    t0 = time.perf_counter()
+                    res = client.publish(topo, epoch=f"bench-{k}", valid_from=f"2026-01-0{k + 1}",
+                                         valid_to=f"2026-01-2{k + 7}")
+                    warm.append(time.perf_counter() - t0)
+                    assert res.changed
                 t0 = time.perf_counter()
-                client.publish(topo, epoch="bench-2", valid_from="2026-01-02",
-                               valid_to="2026-01-28")
-                second = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                again = client.publish(topo, epoch="bench-2", valid_from="2026-01-02",
-                                       valid_to="2026-01-28")
+                again = client.publish(topo, epoch="bench-2", valid_from="2026-01-03",
+                                       valid_to="2026-01-29")
                 same = time.perf_counter() - t0
                 assert not again.changed
-                print(f"publish epoch (fresh database): {first:.2f} s  (goal < 5 s; "
-                      f"{sum(r1.counts.values())} elements)")
-                print(f"publish next epoch (warm):      {second:.2f} s  (goal < 5 s)")
+                print(f"publish first epoch (cold JVM, empty database): {cold:.2f} s")
+                print(f"publish an epoch, warm server: median {statistics.median(warm):.2f} s "
+                      f"(goal < 5 s; runs {', '.join(f'{w:.2f}' for w in warm)}; "
+                      f"{sum(res.counts.values())} elements)")
                 print(f"re-publish same epoch (no-op):  {same * 1000:.0f} ms")
                 rng = np.random.default_rng(11)
                 ids = [r.id for r in topo.regions]
@@ -121,11 +127,11 @@ def main() -> None:
                 print(f"where_am_i: {(time.perf_counter() - t0) * 1000 / 200:.2f} ms mean")
                 t0 = time.perf_counter()
                 client.route(ids[0], ids[-1])
-                cold = time.perf_counter() - t0
+                first_route = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 for a, b in pairs[:100]:
                     client.route(a, b)
-                print(f"route: first {cold * 1000:.0f} ms (fetches the backbone), then "
+                print(f"route: first {first_route * 1000:.0f} ms (fetches the backbone), then "
                       f"{(time.perf_counter() - t0) * 10:.2f} ms mean")
         finally:
             server.stop(settings)

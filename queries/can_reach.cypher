@@ -1,12 +1,13 @@
 // can_reach — can one get from space $from to space $to in the current epoch? The shortest chain
 // of spaces joined by doorways ((:Space)-[:CONNECTS_TO]-(:Space), either direction).
 // Parameters: $from, $to (space ids, distinct). Returns one row {found, path (space ids), labels,
-// doorways (doorway ids, one fewer than path)}; found is false when the spaces exist but are not
-// connected; no row when either space does not exist.
+// doorways (doorway ids, one fewer than path), epochKey}; found is false when the spaces exist
+// but are not connected; no row when either space does not exist.
 MATCH (:Current {name: 'world'})-[:IS]->(e:Epoch)
 MATCH (a:Space {key: e.key + ':' + $from}), (b:Space {key: e.key + ':' + $to})
 OPTIONAL MATCH p = shortestPath((a)-[:CONNECTS_TO*]-(b))
 RETURN p IS NOT NULL AS found,
        [n IN nodes(p) | n.id] AS path,
        [n IN nodes(p) | n.label] AS labels,
-       [r IN relationships(p) | r.doorway] AS doorways
+       [r IN relationships(p) | r.doorway] AS doorways,
+       e.key AS epochKey

@@ -14,6 +14,7 @@ world
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
@@ -30,7 +31,7 @@ def neo4j_settings(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Setting
     settings.neo4j.heap = "768m"
     settings.neo4j.pagecache = "128m"
     try:
-        server.start(settings, timeout=240.0, build_timeout=1800.0)
+        server.start(settings, timeout=240.0, build_timeout=1800.0, watch_pid=os.getpid())
     except Exception as exc:  # noqa: BLE001 - report why the integration tests cannot run
         pytest.fail(f"cannot start the managed Neo4j for the tests: {exc}")
     try:

@@ -11,8 +11,8 @@ import json
 from pathlib import Path
 
 import pytest
-from test_drift import building
 
+from test_drift import building
 from treadmap import drift, schedule, state
 from treadmap.config import Settings, load_settings
 from treadmap.model import Topology

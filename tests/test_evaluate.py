@@ -327,3 +327,25 @@ def test_peers_reproduce_published_means_and_ranking() -> None:
     # Voronoi and DuDe quotes are over all 14 dev plans; the 12 here are within 0.01.
     assert means["Voronoi"][:2] == pytest.approx([0.951, 0.969], abs=0.01)
     assert means["DuDe"][:2] == pytest.approx([0.961, 0.940], abs=0.012)
+
+
+def test_read_sightings_xy_formats_and_errors(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from treadmap.errors import InputError
+    from treadmap.evaluate import read_sightings_xy
+
+    csv = tmp_path / "s.csv"
+    csv.write_text("person,t,x,y\na,1,1.5,2.0\na,2,,3.0\nb,3,4.0,5.0\n")
+    t = read_sightings_xy(csv)
+    assert t.column("x").to_pylist() == [1.5, 4.0]  # the row without x is dropped
+    pq.write_table(pa.table({"person": ["a"], "x": [1.0], "y": [2.0]}), tmp_path / "s.parquet")
+    assert read_sightings_xy(tmp_path / "s.parquet").num_rows == 1
+    (tmp_path / "s.jsonl").write_text('{"person": "a", "x": 1, "y": 2}\n')
+    assert read_sightings_xy(tmp_path / "s.jsonl").column("y").to_pylist() == [2.0]
+    (tmp_path / "bad.csv").write_text("person,t,x\na,1,1\n")
+    with pytest.raises(InputError, match="bad.csv: sightings file lacks column"):
+        read_sightings_xy(tmp_path / "bad.csv")
+    with pytest.raises(InputError, match="no such sightings file"):
+        read_sightings_xy(tmp_path / "none.csv")

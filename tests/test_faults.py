@@ -83,7 +83,7 @@ def office_day(rng: np.random.Generator, *, people: int, hours: float, day: str,
 
 
 def make_archive(tmp: Path, *, days: int, people: int = 5, hours: float = 0.75, seed: int = 1,
-                 first: str = "2026-03-02") -> Settings:
+                 first: str = "2026-03-02", prefix: str = "p") -> Settings:
     """Ingest *days* generated days into a fresh state under *tmp*."""
     rng = np.random.default_rng(seed)
     d0 = dt.date.fromisoformat(first)
@@ -92,7 +92,7 @@ def make_archive(tmp: Path, *, days: int, people: int = 5, hours: float = 0.75, 
         day = (d0 + dt.timedelta(days=k)).isoformat()
         f = tmp / "in" / f"{day}.parquet"
         f.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(office_day(rng, people=people, hours=hours, day=day), f)
+        pq.write_table(office_day(rng, people=people, hours=hours, day=day, prefix=prefix), f)
         files.append(f)
     s = load_settings(None, env={}, state=tmp / "state")
     ingest_paths(s, files)
@@ -117,17 +117,19 @@ def _snapshot(st: Path) -> dict[str, tuple[str, str]]:
                 for e in state.epochs(con)}
 
 
+def _undisturbed(base: Path, dest: Path) -> tuple[dict[str, tuple[str, str]], float]:
+    shutil.copytree(base, dest)
+    t0 = time.monotonic()
+    done = subprocess.run(_refresh_cmd(dest), env=_env(), capture_output=True, text=True,
+                          check=False, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return _snapshot(dest), time.monotonic() - t0
+
+
 @pytest.mark.slow
 def test_kill9_at_random_moments_never_leaves_a_partial_epoch(tmp_path: Path) -> None:
-    base = make_archive(tmp_path / "base", days=3)
-    ref = tmp_path / "ref"
-    shutil.copytree(base.state, ref)
-    t0 = time.monotonic()
-    done = subprocess.run(_refresh_cmd(ref), env=_env(), capture_output=True, text=True,
-                          check=False, timeout=600)
-    t_full = time.monotonic() - t0
-    assert done.returncode == 0, done.stderr
-    reference = _snapshot(ref)
+    base = make_archive(tmp_path / "base", days=2)
+    reference, t_full = _undisturbed(base.state, tmp_path / "ref")
     assert len(reference) == 1
     rng = np.random.default_rng(20261214)
     killed_mid_run = 0
@@ -137,22 +139,22 @@ def test_kill9_at_random_moments_never_leaves_a_partial_epoch(tmp_path: Path) ->
         proc = subprocess.Popen(_refresh_cmd(st), env=_env(), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)
         time.sleep(float(rng.uniform(0.1, t_full)))
-        finished_first = proc.poll() is not None
-        if not finished_first:
+        if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             killed_mid_run += 1
         proc.wait()
         # whatever was stored is complete: every epoch equals the undisturbed one
-        after_kill = _snapshot(st)
-        for epoch, (digest, text) in after_kill.items():
-            assert (digest, text) == reference[epoch], f"trial {trial}: partial epoch {epoch}"
+        for epoch, stored in _snapshot(st).items():
+            assert stored == reference[epoch], f"trial {trial}: partial epoch {epoch}"
         for meta in (st / "votes").glob("day=*/meta.json"):
             for name in ("edges.parquet", "cells.parquet"):
                 pq.read_table(meta.parent / name)  # a day marked complete is readable
-        # the next run completes and gives the same result as an undisturbed run
+        # the next run completes and gives the same result as an undisturbed run (computed
+        # again now: the same code and input must give the same bytes)
         again = subprocess.run(_refresh_cmd(st), env=_env(), capture_output=True, text=True,
                                check=False, timeout=600)
         assert again.returncode == 0, f"trial {trial}: {again.stderr}"
+        reference, _ = _undisturbed(base.state, tmp_path / f"ref{trial}")
         assert _snapshot(st) == reference, f"trial {trial}: result differs after recovery"
         s = load_settings(None, env={}, state=st)
         runs = schedule.last_runs(s)

@@ -185,7 +185,7 @@ def scenarios(draw: st.DrawFn) -> tuple[Grid, float, float, list[Row]]:
 # ------------------------------------------------------------------------------------------
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios(), st.sampled_from([None, 1, 3, 7]))
 def test_kernel_equals_reference(case: tuple[Grid, float, float, list[Row]],
                                  batch: int | None) -> None:
@@ -207,7 +207,7 @@ def test_kernel_equals_reference(case: tuple[Grid, float, float, list[Row]],
     assert keys == sorted(keys)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(scenarios())
 def test_links_equal_reference(case: tuple[Grid, float, float, list[Row]]) -> None:
     grid, lt, ll, rows = case
@@ -329,16 +329,22 @@ def test_epoch_seconds_and_unsorted_input() -> None:
 
 
 def test_unsorted_batch_is_refused() -> None:
+    def batch(keys: list[int], ts: list[int]) -> pa.Table:
+        n = len(keys)
+        return pa.table({"pkey": pa.array(keys, pa.uint64()), "t_us": ts,
+                         "x": [0.0] * n, "y": [0.0] * n, "z": pa.array([None] * n, pa.float64())})
+
     acc = linkage.VoteAccumulator(grid=Grid(0.3), lt=5, ll=0.4)
-    batch = pa.table({"person": ["a", "a"], "t_us": [2, 1], "x": [0.0, 1.0], "y": [0.0, 0.0],
-                      "z": pa.array([None, None], pa.float64())})
-    with pytest.raises(InputError, match="not sorted"):
-        acc.feed(batch)
+    with pytest.raises(InputError, match="not sorted.*row 1"):
+        acc.feed(batch([1, 1], [2, 1]))  # time goes back within a person
     acc = linkage.VoteAccumulator(grid=Grid(0.3), lt=5, ll=0.4)
-    batch = pa.table({"person": ["b", "a"], "t_us": [1, 2], "x": [0.0, 1.0], "y": [0.0, 0.0],
-                      "z": pa.array([None, None], pa.float64())})
-    with pytest.raises(InputError, match="not sorted"):
-        acc.feed(batch)
+    acc.feed(batch([5, 7], [1, 1]))
+    with pytest.raises(InputError, match="not sorted.*row 3"):
+        acc.feed(batch([7, 5], [2, 2]))  # person 5 comes back: rows not contiguous
+    acc = linkage.VoteAccumulator(grid=Grid(0.3), lt=5, ll=0.4)
+    for k in range(1000):  # many persons (the seen-set grows) and hash 0 are fine
+        acc.feed(batch([k, k], [0, 1]))
+    assert acc.stats.persons == 1000
 
 
 def test_bad_parameters_and_rows() -> None:

@@ -7,9 +7,9 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 import pytest
+
 from test_alerts import _event
 from test_faults import make_archive
-
 from treadmap import drift, schedule, state
 from treadmap.config import Settings, load_settings
 from treadmap.drift import ChangeEvent

@@ -205,3 +205,31 @@ def test_refresh_command_is_a_module_subprocess(tmp_path: Path) -> None:
     assert cmd[:3] == [sys.executable, "-m", "treadmap"]
     assert cmd[-3:] == ["refresh", "--json", "--no-publish"]
     assert "--state" in cmd and str(s.state) in cmd
+
+
+@pytest.mark.slow
+def test_cli_serve_runs_a_refresh_and_status_shows_it(tmp_path: Path) -> None:
+    """`treadmap serve --now --max-runs 1` really schedules a refresh subprocess."""
+    import json as _json
+
+    from test_faults import make_archive
+
+    s = make_archive(tmp_path, days=1, people=2, hours=0.2)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("TREADMAP_")}
+    env["COLUMNS"] = "200"
+    base = [sys.executable, "-m", "treadmap", "--state", str(s.state)]
+    served = subprocess.run([*base, "serve", "--now", "--max-runs", "1", "--cron", "0 3 * * *"],
+                            env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert served.returncode == 0, served.stderr
+    assert "scheduler stopped after 1 run(s); last run ok" in served.stdout
+    assert "refresh done in" in served.stderr  # structured log line of the job
+    st = subprocess.run([*base, "status", "--json"], env=env, capture_output=True, text=True,
+                        timeout=120, check=True)
+    status = _json.loads(st.stdout)
+    (run,) = status["runs"]
+    assert run["status"] == "ok" and run["trigger"] == "schedule" and run["days"] == 1
+    assert status["epoch"]["epoch"] == run["epoch"] == "2026-03-02..2026-03-02"
+    assert status["lock"] is None and status["nextRun"].endswith("T02:00:00+00:00")
+    table = subprocess.run([*base, "status"], env=env,
+                           capture_output=True, text=True, timeout=120, check=True).stdout
+    assert "current epoch: 2026-03-02..2026-03-02" in table and "schedule" in table

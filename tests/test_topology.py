@@ -64,7 +64,9 @@ def table_room_plan() -> FloorPlan:
 
 
 def walk_sightings(plan: FloorPlan, *, people: int, trips: int, seed: int,
-                   seated_z: bool = False, margin_m: float = 0.3) -> pa.Table:
+                   seated_z: bool = False, margin_m: float = 0.3,
+                   goals: np.ndarray | None = None,
+                   dwell_s: tuple[int, int] = (5, 30)) -> pa.Table:
     """Deterministic sightings of people walking shortest paths between random free points."""
     rng = np.random.default_rng(seed)
     free = plan.free
@@ -80,8 +82,12 @@ def walk_sightings(plan: FloorPlan, *, people: int, trips: int, seed: int,
         k = int(rng.integers(len(rows)))
         here = (int(rows[k]), int(cols[k]))
         for _ in range(trips):
-            k = int(rng.integers(len(rows)))
-            goal = (int(rows[k]), int(cols[k]))
+            if goals is not None:
+                g = goals[int(rng.integers(len(goals)))]
+                goal = (int(g[0]), int(g[1]))
+            else:
+                k = int(rng.integers(len(rows)))
+                goal = (int(rows[k]), int(cols[k]))
             mcp = MCP_Geometric(cost, fully_connected=True)
             mcp.find_costs([here], [goal])
             path = np.asarray(mcp.traceback(goal), dtype=np.float64)
@@ -94,7 +100,7 @@ def walk_sightings(plan: FloorPlan, *, people: int, trips: int, seed: int,
             px = np.interp(at, s, x) + rng.normal(0, 0.015, n + 1)
             py = np.interp(at, s, y) + rng.normal(0, 0.015, n + 1)
             # dwell a while at the goal
-            dwell = int(rng.integers(5, 30))
+            dwell = int(rng.integers(*dwell_s))
             px = np.concatenate([px, px[-1] + rng.normal(0, 0.015, dwell)])
             py = np.concatenate([py, py[-1] + rng.normal(0, 0.015, dwell)])
             z = np.full(len(px), 1.2)
@@ -117,9 +123,11 @@ def walk_sightings(plan: FloorPlan, *, people: int, trips: int, seed: int,
     })
 
 
-def diagram_of(plan: FloorPlan, *, people: int = 6, trips: int = 25, seed: int = 1,
-               seated_z: bool = False) -> LinkageDiagram:
-    table = walk_sightings(plan, people=people, trips=trips, seed=seed, seated_z=seated_z)
+def diagram_of(plan: FloorPlan, *, people: int = 8, trips: int = 80, seed: int = 1,
+               seated_z: bool = False, goals: np.ndarray | None = None,
+               dwell_s: tuple[int, int] = (5, 30)) -> LinkageDiagram:
+    table = walk_sightings(plan, people=people, trips=trips, seed=seed, seated_z=seated_z,
+                           goals=goals, dwell_s=dwell_s)
     return votes_of_table(table, grid=Grid(0.3), lt=5.0, ll=0.4, keep=0.6)
 
 
@@ -276,10 +284,26 @@ def test_linked_space_wall_between_visited_cells_is_an_obstacle() -> None:
 
 def test_table_from_low_sighting_heights() -> None:
     plan = table_room_plan()
-    res = analyse_diagram(diagram_of(plan, people=6, trips=30, seed=5, seated_z=True))
+    # seats all around the table (0.35–0.5 m from its edge), where people sit down
+    from scipy import ndimage as ndi
+
+    table = ~plan.free
+    table[:5] = table[-5:] = False
+    table[:, :5] = table[:, -5:] = False
+    d = ndi.distance_transform_edt(~table) * plan.resolution
+    ring = np.argwhere((d >= 0.35) & (d <= 0.5) & plan.free)
+    # chairs all around the table, about every 0.3 m
+    centre = ring.mean(axis=0)
+    ang = np.arctan2(ring[:, 0] - centre[0], ring[:, 1] - centre[1])
+    seats = np.array([ring[np.argmin(np.abs(np.angle(np.exp(1j * (ang - a)))))]
+                      for a in np.linspace(-np.pi, np.pi, 28, endpoint=False)])
+    res = analyse_diagram(diagram_of(plan, people=8, trips=200, seed=5, seated_z=True,
+                                     goals=seats, dwell_s=(30, 120)))
     assert res.objects, "the table was not found"
-    o = max(res.objects, key=lambda o: o.area_m2)
+    o = min(res.objects, key=lambda o: np.hypot(o.centre[0] - 3.25, o.centre[1] - 2.75))
     assert abs(o.centre[0] - 3.25) < 0.4 and abs(o.centre[1] - 2.75) < 0.4
+    assert o.kind == "table"
+    assert o.mean_height_m is not None and o.mean_height_m < 1.0
 
 
 # ----------------------------------------------------------------------------------------------

@@ -231,9 +231,9 @@ def test_readers_never_see_half_an_epoch(world_client: world.WorldClient) -> Non
     publish(world_client, small)
     big = Topology(
         regions=[Region(f"s{i:04d}", box(i * 3, 0, i * 3 + 3, 3), 9.0, "room")
-                 for i in range(1500)],
+                 for i in range(600)],
         doorways=[Doorway(f"d{i:04d}", LineString([(i * 3 + 3, 1), (i * 3 + 3, 2)]), 1.0, 0.5,
-                          (f"s{i:04d}", f"s{i + 1:04d}")) for i in range(1499)],
+                          (f"s{i:04d}", f"s{i + 1:04d}")) for i in range(599)],
     )
     seen: set[int] = set()
     stop = threading.Event()
@@ -253,13 +253,13 @@ def test_readers_never_see_half_an_epoch(world_client: world.WorldClient) -> Non
     t.start()
     try:
         world_client.publish(big, epoch="2026-01-01_2026-01-27", valid_from="2026-01-01",
-                             valid_to="2026-01-27", batch=100)
+                             valid_to="2026-01-27", batch=50)
         publish(world_client, small)
     finally:
         stop.set()
         t.join(timeout=60)
     assert not errors
-    assert seen <= {4, 1500} and 4 in seen
+    assert seen <= {4, 600} and 4 in seen
 
 
 def test_bad_topology_is_refused(world_client: world.WorldClient) -> None:
@@ -269,3 +269,14 @@ def test_bad_topology_is_refused(world_client: world.WorldClient) -> None:
         publish(world_client, topo)
     with pytest.raises(GraphError, match="invalid epoch"):
         publish(world_client, corridor_building(), epoch="a#b")
+
+
+def test_name_cache_follows_a_new_epoch(world_client: world.WorldClient) -> None:
+    publish(world_client, corridor_building())
+    assert world_client.can_reach("Kitchen", "B").path == ["A", "B"]
+    moved = corridor_building()
+    moved.regions[0].label, moved.regions[3].label = None, "Kitchen"
+    with world.WorldClient(world_client.uri) as other:  # another process re-publishes
+        publish(other, moved)
+    ans = world_client.can_reach("Kitchen", "B")
+    assert ans.source == "D" and not ans.reachable

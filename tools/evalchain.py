@@ -184,6 +184,8 @@ def _run(cmd: list[str], *, timeout: float) -> None:
                               env={**os.environ, "COLUMNS": "200", "NO_COLOR": "1"})
     except subprocess.TimeoutExpired:
         raise StageError(f"{' '.join(cmd[1:4])}: timed out after {timeout:.0f} s") from None
+    except OSError as exc:
+        raise StageError(f"cannot run {cmd[0]}: {exc.strerror}") from None
     if proc.returncode != 0:
         msg = (proc.stderr.strip() or proc.stdout.strip()).splitlines()
         tail = msg[-1] if msg else f"exit code {proc.returncode}"

@@ -69,9 +69,13 @@ SCHEMA = pa.schema(
     ]
 )
 
-_MONTHS = {m: i for i, m in enumerate(
-    ["Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"], start=1
-)}
+_MONTHS = {
+    m: i
+    for i, m in enumerate(
+        ["Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"],
+        start=1,
+    )
+}
 
 
 def _us(epoch: dt.datetime) -> int:
@@ -93,8 +97,12 @@ def _table(
             "t": pa.array(np.asarray(t_us, dtype=np.int64), type=pa.timestamp("us", tz="UTC")),
             "x": pa.array(np.asarray(x, dtype=np.float64)),
             "y": pa.array(np.asarray(y, dtype=np.float64)),
-            "z": pa.array(np.asarray(z, dtype=np.float64)) if z is not None else pa.nulls(n, pa.float64()),
-            "floor": pa.array(floor, type=pa.string()) if floor is not None else pa.nulls(n, pa.string()),
+            "z": pa.array(np.asarray(z, dtype=np.float64))
+            if z is not None
+            else pa.nulls(n, pa.float64()),
+            "floor": pa.array(floor, type=pa.string())
+            if floor is not None
+            else pa.nulls(n, pa.string()),
         },
         schema=SCHEMA,
     )
@@ -109,7 +117,9 @@ def _read_text(path: Path) -> str:
         raise InputError(f"{path}: cannot read: {exc}") from None
 
 
-def _numeric_rows(path: Path, text: str, *, min_cols: int, sep: str | None) -> npt.NDArray[np.float64]:
+def _numeric_rows(
+    path: Path, text: str, *, min_cols: int, sep: str | None
+) -> npt.NDArray[np.float64]:
     """Parse the non-comment lines of ``text`` as numbers, naming the first bad line."""
     rows: list[list[float]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -118,7 +128,9 @@ def _numeric_rows(path: Path, text: str, *, min_cols: int, sep: str | None) -> n
             continue
         parts = s.split(sep) if sep else s.split()
         if len(parts) < min_cols:
-            raise InputError(f"{path}:{lineno}: expected at least {min_cols} columns, got {len(parts)}")
+            raise InputError(
+                f"{path}:{lineno}: expected at least {min_cols} columns, got {len(parts)}"
+            )
         try:
             vals = [float(v) for v in parts[:min_cols]]
         except ValueError:
@@ -151,18 +163,17 @@ def _fast_rows(path: Path, text: str, *, min_cols: int, sep: str | None) -> npt.
 
 # --------------------------------------------------------------------------- Jülich / PeTrack
 def read_juelich(
-    path: Path, *, fps: float | None = None, unit: str | None = None, epoch: dt.datetime = JUELICH_EPOCH
+    path: Path,
+    *,
+    fps: float | None = None,
+    unit: str | None = None,
+    epoch: dt.datetime = JUELICH_EPOCH,
 ) -> pa.Table:
     """One PeTrack trajectory file (``id frame x y [z]``); see the module docstring."""
     text = _read_text(path)
     header = "\n".join(line for line in text.splitlines() if line.lstrip().startswith("#"))
     if unit is None:
-        if not header:
-            unit = "cm"
-        elif re.search(r"\bx\s*/\s*cm\b", header, re.I):
-            unit = "cm"
-        else:
-            unit = "m"
+        unit = "cm" if not header or re.search(r"\bx\s*/\s*cm\b", header, re.I) else "m"
     if unit not in ("m", "cm"):
         raise InputError(f"{path}: unit must be 'm' or 'cm', got {unit!r}")
     if fps is None:
@@ -182,7 +193,9 @@ def read_juelich(
     frames = data[:, 1]
     t_us = _us(epoch) + np.round(frames / fps * 1e6).astype(np.int64)
     names = np.array([f"juelich:{path.stem}:{i}" for i in ids], dtype=object)
-    return _table(names, t_us, data[:, 2] * scale, data[:, 3] * scale, None if z is None else z * scale)
+    return _table(
+        names, t_us, data[:, 2] * scale, data[:, 3] * scale, None if z is None else z * scale
+    )
 
 
 # --------------------------------------------------------------------------- Edinburgh
@@ -194,13 +207,17 @@ def edinburgh_epoch(path: Path) -> dt.datetime:
     """Midnight UTC of the day named in ``tracks.DDMon.txt`` (2009 from 24 Aug, else 2010)."""
     m = re.search(r"(\d{1,2})([A-Z][a-z]{2})", path.name)
     if not m or m.group(2) not in _MONTHS:
-        raise InputError(f"{path}: cannot tell the day from the file name (expected tracks.DDMon.txt)")
+        raise InputError(
+            f"{path}: cannot tell the day from the file name (expected tracks.DDMon.txt)"
+        )
     day, month = int(m.group(1)), _MONTHS[m.group(2)]
     year = 2009 if (month, day) >= (8, 24) else 2010
     return dt.datetime(year, month, day, tzinfo=dt.UTC)
 
 
-def read_edinburgh(path: Path, *, fps: float = EDINBURGH_FPS, epoch: dt.datetime | None = None) -> pa.Table:
+def read_edinburgh(
+    path: Path, *, fps: float = EDINBURGH_FPS, epoch: dt.datetime | None = None
+) -> pa.Table:
     """One Edinburgh Informatics Forum tracks file; see the module docstring."""
     text = _read_text(path)
     start = epoch or edinburgh_epoch(path)
@@ -239,7 +256,7 @@ def read_thor(path: Path, *, epoch: dt.datetime = THOR_EPOCH) -> pa.Table:
 
 # --------------------------------------------------------------------------- MS indoor (malls)
 def read_ms_indoor(path: Path) -> pa.Table:
-    """One Indoor Location Competition trace: its ``TYPE_WAYPOINT`` rows; see the module docstring."""
+    """One Indoor Location Competition trace: its ``TYPE_WAYPOINT`` rows (see module docstring)."""
     text = _read_text(path)
     floor_name = None
     site_id = None
@@ -292,8 +309,10 @@ FORMATS: dict[str, tuple[_Reader, Callable[[Path], list[Path]]]] = {
     "thor": (read_thor, lambda d: sorted(p for p in d.rglob("*.csv") if "cliff" not in p.name)),
     "ms-indoor": (
         read_ms_indoor,
-        lambda d: sorted(d.rglob("path_waypoints/*.txt"))
-        or sorted(p for p in d.rglob("*.txt") if p.name not in ("MISSING_TRACES.txt",)),
+        lambda d: (
+            sorted(d.rglob("path_waypoints/*.txt"))
+            or sorted(p for p in d.rglob("*.txt") if p.name not in ("MISSING_TRACES.txt",))
+        ),
     ),
 }
 

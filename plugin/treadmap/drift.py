@@ -745,7 +745,8 @@ def load_hysteresis(con: Any, *, persist_epochs: int) -> Hysteresis:
     if row is None:
         return h
     h.baseline, h.last_epoch = row[0], row[1]
-    for event_json, first, count, alerted in con.execute(statement("drift", "pending_get")).fetchall():
+    rows = con.execute(statement("drift", "pending_get")).fetchall()
+    for event_json, first, count, alerted in rows:
         h.pending.append(Pending(ChangeEvent.from_json(json.loads(event_json)), first,
                                  int(count), bool(alerted)))
     return h
@@ -850,6 +851,22 @@ def record_changes_in_graph(session: Any, events: Sequence[ChangeEvent]) -> list
 
     written: list[str] = session.execute_write(work)
     return written
+
+
+def graph_changes(session: Any, *, epoch: str | None = None) -> list[dict[str, Any]]:
+    """The ``(:Change)`` nodes in the graph (of *epoch*, or all), via ``queries/changes_list``.
+
+    Each row has ``id``, ``type``, ``epoch``, ``previousEpoch``, ``message``, ``subjects`` and
+    ``detail`` (decoded from JSON), ``x`` and ``y``.
+    """
+    from treadmap.resources import cypher
+
+    rows = session.execute_read(
+        lambda tx: [r.data() for r in tx.run(cypher("changes_list"), epoch=epoch)])
+    for r in rows:
+        r["subjects"] = json.loads(r["subjects"]) if r.get("subjects") else []
+        r["detail"] = json.loads(r["detail"]) if r.get("detail") else {}
+    return list(rows)
 
 
 # --------------------------------------------------------------------------------------------

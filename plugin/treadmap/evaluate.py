@@ -888,10 +888,51 @@ def truth_as_topology(truth: GroundTruth) -> Topology:
 
 
 def read_sightings_xy(path: Path | str) -> pa.Table:
-    """Read a sightings file of the contract (CSV/Parquet/JSONL) for ``--sightings``."""
-    from treadmap.ingest import read_sightings
+    """Read the ``x``, ``y`` columns of a sightings file (CSV, Parquet or JSON Lines).
 
-    return read_sightings(path).table
+    Only positions matter for counting sightings per GT room, so this skips the full contract
+    validation of :func:`treadmap.ingest.read_sightings` (seconds per million rows); rows with
+    a missing or non-finite position are dropped.
+
+    Raises
+    ------
+    InputError
+        The file is missing, unreadable, or has no ``x``/``y`` column.
+    """
+    import pyarrow.compute as pc
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such sightings file")
+    suffix = p.suffix.lower()
+    try:
+        if suffix in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            names = pq.read_schema(p).names
+            missing = [c for c in ("x", "y") if c not in names]
+            if missing:
+                raise InputError(f"{p}: sightings file lacks column(s) {', '.join(missing)}")
+            table = pq.read_table(p, columns=["x", "y"])
+        elif suffix in (".jsonl", ".ndjson", ".json"):
+            import pyarrow.json as pajson
+
+            table = pajson.read_json(p)
+        else:
+            import pyarrow.csv as pacsv
+
+            table = pacsv.read_csv(p)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise InputError(f"{p}: cannot read sightings: {exc}") from None
+    missing = [c for c in ("x", "y") if c not in table.column_names]
+    if missing:
+        raise InputError(f"{p}: sightings file lacks column(s) {', '.join(missing)}")
+    try:
+        xy = pa.table({c: pc.cast(table.column(c), pa.float64()) for c in ("x", "y")})
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+        raise InputError(f"{p}: columns x, y must be numbers (metres): {exc}") from None
+    ok = pc.and_(pc.is_finite(xy.column("x")), pc.is_finite(xy.column("y")))
+    return xy.filter(pc.fill_null(ok, False))
 
 
 __all__ = [

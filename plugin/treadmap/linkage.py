@@ -51,10 +51,10 @@ and never held whole in memory.
 
 from __future__ import annotations
 
+import functools
 import math
-import queue
-import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -75,6 +75,7 @@ __all__ = [
     "LinkStats",
     "VoteAccumulator",
     "day_votes",
+    "days_votes",
     "drop_speed_outliers",
     "diagram_of_tables",
     "epoch_diagram",
@@ -90,8 +91,10 @@ __all__ = [
     "votes_of_table",
 ]
 
-#: Rows per DuckDB record batch fed to the kernel.
+#: Rows per batch when an in-memory table is fed to the kernel.
 BATCH_ROWS = 1 << 20
+#: Rows per DuckDB record batch when a day file is streamed to the kernel.
+SCAN_BATCH_ROWS = 1 << 16
 
 _EPS = 2.0**-53
 _CCW_ERRBOUND_A = (3.0 + 16.0 * _EPS) * _EPS
@@ -333,6 +336,7 @@ def _grow_seen(seen: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     return new
 
 
+@functools.lru_cache(maxsize=4096)
 def person_bit(person: str) -> int:
     """Return the sketch bit index (0..63) of a person identifier (as the kernel computes it).
 
@@ -764,44 +768,14 @@ def _connect() -> duckdb.DuckDBPyConnection:
 
 
 def _stream(con: duckdb.DuckDBPyConnection, query: str, params: dict[str, Any],
-            batch_rows: int = BATCH_ROWS) -> Iterator[pa.RecordBatch]:
+            batch_rows: int = SCAN_BATCH_ROWS) -> Iterator[pa.RecordBatch]:
     """Stream a query's result as Arrow record batches (DuckDB's record batch reader).
 
-    The reader runs in a helper thread, at most two batches ahead, so DuckDB decodes the next
-    batch while the (GIL-free) kernel works on this one; memory stays bounded by a few batches.
+    DuckDB runs the scan on its own threads ahead of the consumer; small batches (64 Ki rows,
+    a few MB) stay in cache and keep memory flat. Measured here, a helper thread that prefetches
+    batches for the GIL-free kernel only added overhead.
     """
-    reader = con.sql(query, params=params).to_arrow_reader(batch_rows)
-    q: queue.Queue[pa.RecordBatch | BaseException | None] = queue.Queue(maxsize=2)
-    stop = threading.Event()
-
-    def produce() -> None:
-        try:
-            for batch in reader:
-                while not stop.is_set():
-                    try:
-                        q.put(batch, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    return
-            q.put(None)
-        except BaseException as exc:  # handed to the consumer, re-raised there
-            q.put(exc)
-
-    worker = threading.Thread(target=produce, name="treadmap-scan", daemon=True)
-    worker.start()
-    try:
-        while True:
-            item = q.get()
-            if item is None:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        stop.set()
-        worker.join()
+    yield from con.sql(query, params=params).to_arrow_reader(batch_rows)
 
 
 def _arrow(con: duckdb.DuckDBPyConnection, query: str,
@@ -853,6 +827,20 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
     finally:
         con.close()
     return acc.tables()
+
+
+def days_votes(paths: Sequence[Path], *, grid: Grid, lt: float, ll: float,
+               workers: int = 2) -> list[tuple[pa.Table, pa.Table]]:
+    """:func:`day_votes` of several day files, *workers* of them at a time (threads).
+
+    The kernel releases the GIL and DuckDB scans on its own threads, so two days in flight keep
+    both cores busy while one day's kernel pass runs serially. Results are in *paths* order and
+    identical to calling :func:`day_votes` on each file.
+    """
+    if workers <= 1 or len(paths) <= 1:
+        return [day_votes(p, grid=grid, lt=lt, ll=ll) for p in paths]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="treadmap-votes") as pool:
+        return list(pool.map(lambda p: day_votes(p, grid=grid, lt=lt, ll=ll), paths))
 
 
 def _t_us_column(table: pa.Table) -> pa.Array:
@@ -1139,15 +1127,25 @@ def epoch_diagram(edge_files: list[Path], cell_files: list[Path], *, grid: Grid,
 
 
 def sweep_max_vote(table: pa.Table, lls: Iterable[float], *, grid: Grid, lt: float,
-                   max_speed: float | None = None) -> list[tuple[float, int]]:
-    """Maximum link vote for each Linkage Length (paper Figure 6)."""
+                   max_speed: float | None = None,
+                   on_step: Callable[[float, int], None] | None = None) -> list[tuple[float, int]]:
+    """Maximum link vote for each Linkage Length (paper Figure 6).
+
+    The table is sorted (and speed-filtered) once; *on_step* is called after each LL, e.g. to
+    advance a progress bar.
+    """
     prepared = prepare_sightings(table)
+    if max_speed is not None:
+        _check_params(grid, 0.0, max_speed)
+        prepared = drop_speed_outliers(prepared, max_speed=max_speed)
     out = []
     for ll in lls:
-        acc = _run_table(prepared, grid=grid, lt=lt, ll=ll, max_speed=max_speed)
+        acc = _run_table(prepared, grid=grid, lt=lt, ll=ll, max_speed=None)
         edges, _ = acc.tables()
         v = edges.column("votes").to_numpy()
         out.append((float(ll), int(v.max()) if v.shape[0] else 0))
+        if on_step is not None:
+            on_step(*out[-1])
     return out
 
 

@@ -217,10 +217,10 @@ def _remap(work: _Work, mapping: Mapping[str, str], *, doorway_parts: Mapping[st
         kept.append(d)
     work.doorways = kept
     for w in work.topo.waypoints:
-        if w.region in mapping:
+        if w.region is not None and w.region in mapping:
             w.region = mapping[w.region]
     for o in work.topo.objects:
-        if o.region in mapping:
+        if o.region is not None and o.region in mapping:
             o.region = mapping[o.region]
 
 

@@ -143,7 +143,9 @@ def build(
     try:
         lock.acquire(timeout=timeout)
     except Timeout:
-        raise ServerError(f"another process has been building {cache} for {timeout:.0f} s") from None
+        raise ServerError(
+            f"another process has been building {cache} for {timeout:.0f} s"
+        ) from None
     try:
         if not force and is_built(cache):
             return cache
@@ -177,7 +179,9 @@ def build(
         if proc.returncode != 0 or not (tmp / "classes").is_dir() or not (tmp / "lib").is_dir():
             shutil.rmtree(tmp, ignore_errors=True)
             tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-15:])
-            raise ServerError(f"building the Neo4j launcher failed (mvn exit {proc.returncode}):\n{tail}")
+            raise ServerError(
+                f"building the Neo4j launcher failed (mvn exit {proc.returncode}):\n{tail}"
+            )
         (tmp / "BUILT").write_text(_source_digest(src) + "\n", encoding="utf-8")
         old = cache.with_name(cache.name + f".old-{os.getpid()}")
         if cache.exists():
@@ -199,7 +203,9 @@ def java_binary() -> str:
         return str(Path(home) / "bin" / "java")
     found = shutil.which("java") or ("/usr/bin/java" if Path("/usr/bin/java").is_file() else None)
     if found is None:
-        raise ServerError("no Java runtime: install Java 17 (apt-get install openjdk-17-jre-headless)")
+        raise ServerError(
+            "no Java runtime: install Java 17 (apt-get install openjdk-17-jre-headless)"
+        )
     return found
 
 
@@ -339,10 +345,13 @@ def start(
     timeout: float = 180.0,
     progress: Progress | None = _stderr,
     build_timeout: float = BUILD_TIMEOUT_S,
+    watch_pid: int | None = None,
 ) -> ServerInfo:
     """Start the managed server for *settings* (or return the one already running).
 
     Builds the launcher first when needed. Returns only when a Bolt ``RETURN 1`` answers.
+    With *watch_pid* the server shuts itself down cleanly when that process ends (the test
+    fixture ties it to the pytest process, so a killed session leaves no server behind).
 
     Raises
     ------
@@ -374,6 +383,8 @@ def start(
             "--port", str(settings.neo4j.port), "--pagecache", settings.neo4j.pagecache,
             "--info", str(info_path),
         ]
+        if watch_pid:
+            cmd += ["--watch-pid", str(int(watch_pid))]
         env = dict(os.environ)
         env.pop("TREADMAP_NEO4J_PASSWORD", None)
         if settings.neo4j.auth:
@@ -392,7 +403,8 @@ def start(
         while time.monotonic() - t0 < timeout:
             if proc.poll() is not None:
                 raise ServerError(
-                    f"Neo4j exited during start (code {proc.returncode}); log {log}:\n{_log_tail(log)}"
+                    f"Neo4j exited during start (code {proc.returncode}); log {log}:\n"
+                    f"{_log_tail(log)}"
                 )
             if port is None and info_path.is_file():
                 try:
@@ -416,7 +428,9 @@ def start(
                     return info
             time.sleep(0.2)
         _terminate(proc.pid, timeout=30.0)
-        raise ServerError(f"Neo4j did not answer within {timeout:.0f} s; log {log}:\n{_log_tail(log)}")
+        raise ServerError(
+            f"Neo4j did not answer within {timeout:.0f} s; log {log}:\n{_log_tail(log)}"
+        )
 
 
 def _terminate(pid: int, *, timeout: float) -> None:

@@ -39,11 +39,12 @@ import math
 import re
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from shapely import wkt as shapely_wkt
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import LineString, Point
 from shapely.geometry.base import BaseGeometry
 
 from treadmap import resources
@@ -209,7 +210,9 @@ def epoch_content(topology: Topology) -> dict[str, list[dict[str, Any]]]:
     paths = []
     for i, p in enumerate(topology.paths):
         if p.source not in wids or p.target not in wids:
-            raise GraphError(f"backbone path {i} joins unknown waypoint(s) {p.source!r}, {p.target!r}")
+            raise GraphError(
+                f"backbone path {i} joins unknown waypoint(s) {p.source!r}, {p.target!r}"
+            )
         line = _wkt(LineString(p.coords)) if len(p.coords) >= 2 else None
         paths.append({
             "id": f"p{i}", "sourceId": str(p.source), "targetId": str(p.target),
@@ -475,6 +478,8 @@ class WorldClient:
             raise GraphError(f"cannot create a Neo4j driver for {uri}: {exc}") from None
         self._schema_done = False
         self._route_cache: tuple[str, dict[str, Any]] | None = None
+        # names of the spaces of epoch version `key` (validated by every query's answer)
+        self._names: tuple[str, dict[str, Any]] = ("", {})
 
     # -- plumbing ---------------------------------------------------------------------------
 
@@ -548,7 +553,9 @@ class WorldClient:
         except (ServiceUnavailable, OSError) as exc:
             raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
         except Neo4jError as exc:
-            raise GraphError(f"applying schemas/neo4j.cypher failed: {exc.message or exc}") from None
+            raise GraphError(
+                f"applying schemas/neo4j.cypher failed: {exc.message or exc}"
+            ) from None
         self._schema_done = True
 
     # -- publishing -------------------------------------------------------------------------
@@ -561,6 +568,7 @@ class WorldClient:
         valid_from: str | None = None,
         valid_to: str | None = None,
         batch: int = BATCH,
+        parallel: bool = True,
     ) -> PublishResult:
         """Publish *topology* as *epoch* and make it current — atomically and idempotently.
 
@@ -578,6 +586,9 @@ class WorldClient:
             Validity of the epoch (ISO dates); required with a plain epoch id.
         batch : int
             Rows per UNWIND batch.
+        parallel : bool
+            Write the two independent chains (spaces → doorways → objects, waypoints → paths)
+            in two concurrent transactions.
         """
         t0 = time.perf_counter()
         if isinstance(epoch, EpochInfo):
@@ -605,10 +616,21 @@ class WorldClient:
                 self._write(session, "publish_epoch_stage", **base)
                 rows = wire_rows(content)
                 prefix = f"{info.epoch}#{version}"
-                for kind in ("spaces", "doorways", "objects", "waypoints", "paths"):
-                    for chunk in _batches(rows[kind], batch):
-                        self._write(session, f"publish_{kind}", rows=list(chunk),
-                                    prefix=prefix, **base)
+
+                def chain(kinds: Sequence[str]) -> None:
+                    with self.session() as own:
+                        for kind in kinds:
+                            for chunk in _batches(rows[kind], batch):
+                                self._write(own, f"publish_{kind}", rows=list(chunk),
+                                            prefix=prefix, **base)
+
+                # two independent chains in parallel transactions (doorways and objects need
+                # their spaces, paths their waypoints); Neo4j runs each on its own core
+                with ThreadPoolExecutor(max_workers=2 if parallel else 1) as pool:
+                    jobs = [pool.submit(chain, ("spaces", "doorways", "objects")),
+                            pool.submit(chain, ("waypoints", "paths"))]
+                    for job in jobs:
+                        job.result()
             self._write(
                 session, "publish_epoch_commit", **base, counts=counts,
                 digest=version, publishedAt=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -617,6 +639,7 @@ class WorldClient:
                               limit=5000)[0]["deleted"]:
                 pass
         self._route_cache = None
+        self._names = ("", {})
         return PublishResult(info.epoch, version, True, counts, time.perf_counter() - t0)
 
     # -- reading ----------------------------------------------------------------------------
@@ -654,27 +677,45 @@ class WorldClient:
         """
         return self.resolve_many([name])[0]
 
+    def _load_names(self) -> None:
+        rows = self._read("space_names")
+        if not rows:
+            self._require_current()
+        ids: dict[str, SpaceRef] = {}
+        labels: dict[str, list[SpaceRef]] = {}
+        for r in sorted(rows, key=lambda r: r["id"]):
+            ref = SpaceRef(r["id"], r["label"], r["kind"])
+            ids[ref.id] = ref
+            if ref.label:
+                labels.setdefault(ref.label.lower(), []).append(ref)
+        self._names = (rows[0]["epochKey"] if rows else "", {"ids": ids, "labels": labels})
+
     def resolve_many(self, names: Sequence[str]) -> list[SpaceRef]:
-        """Resolve several names in one round trip (see :meth:`resolve`)."""
-        rows = self._read("resolve_spaces", names=list(names))
-        found: dict[str, list[dict[str, Any]]] = {}
-        for r in rows:
-            found.setdefault(r["name"], []).append(r)
+        """Resolve several names (see :meth:`resolve`) against the current epoch.
+
+        The current epoch's names are fetched once and reused until a query answers from a
+        newer epoch version (or a name is missing, which triggers one reload).
+        """
         out = []
         for name in names:
-            hits = found.get(name, [])
-            by_id = [h for h in hits if h["id"] == name]
-            if by_id:
-                h = by_id[0]
-            elif len(hits) == 1:
-                h = hits[0]
-            elif hits:
-                ids = ", ".join(h["id"] for h in hits)
-                raise GraphError(f"{name!r} names several spaces ({ids}); use an id")
-            else:
-                self._require_current()
-                pool = [s["id"] for s in self._read("spaces")]
-                pool += [s["label"] for s in self._read("spaces") if s["label"]]
+            ref = None
+            for fresh in (False, True):
+                if fresh or not self._names[0]:
+                    self._load_names()
+                table = self._names[1]
+                ref = table["ids"].get(name)
+                if ref is None:
+                    hits = table["labels"].get(name.lower(), [])
+                    if len(hits) > 1:
+                        ids = ", ".join(h.id for h in hits)
+                        raise GraphError(f"{name!r} names several spaces ({ids}); use an id")
+                    ref = hits[0] if hits else None
+                if ref is not None:
+                    break
+            if ref is None:
+                table = self._names[1]
+                pool = list(table["ids"]) + [refs[0].label for refs in table["labels"].values()
+                                             if refs[0].label]
                 near = difflib.get_close_matches(name, pool, n=5, cutoff=0.5)
                 lowered = {p.lower(): p for p in pool}
                 near += [lowered[k] for k in difflib.get_close_matches(
@@ -682,17 +723,22 @@ class WorldClient:
                 hint = f"; did you mean {', '.join(repr(n) for n in near[:5])}?" if near else ""
                 raise NotFoundError(f"no space {name!r} in the current epoch{hint}",
                                     candidates=near[:5])
-            out.append(SpaceRef(h["id"], h["label"], h["kind"]))
+            out.append(ref)
         return out
 
     def can_reach(self, source: str, target: str) -> ReachAnswer:
         """Can one get from space *source* to *target*? With the path of spaces and doorways."""
-        a, b = self.resolve_many([source, target])
-        if a.id == b.id:
-            return ReachAnswer(True, [a.id], [], [a.label], a.id, b.id)
-        rows = self._read("can_reach", **{"from": a.id, "to": b.id})
-        if not rows:
-            raise GraphError("the current epoch changed during the query; ask again")
+        for _attempt in range(3):
+            cached_key = self._names[0]
+            a, b = self.resolve_many([source, target])
+            if a.id == b.id:
+                return ReachAnswer(True, [a.id], [], [a.label], a.id, b.id)
+            rows = self._read("can_reach", **{"from": a.id, "to": b.id})
+            if rows and (not cached_key or rows[0]["epochKey"] == cached_key):
+                break
+            self._names = ("", {})  # a new epoch (version) was published: resolve again
+        else:
+            raise GraphError("the current epoch kept changing during the query; ask again")
         r = rows[0]
         if not r["found"]:
             return ReachAnswer(False, [], [], [], a.id, b.id)
@@ -701,6 +747,7 @@ class WorldClient:
 
     def neighbours(self, space: str) -> list[dict[str, Any]]:
         """The spaces joined to *space* by a doorway: id, label, kind, doorway, widthM."""
+        self._names = ("", {})  # the neighbours query cannot validate a cached id: reload
         ref = self.resolve(space)
         return self._read("neighbours", space=ref.id)
 
@@ -751,15 +798,20 @@ class WorldClient:
         if not wps:
             return RouteAnswer(False, a.id, b.id, [], None, [])
 
-        def anchor(space: str) -> tuple[str, float, tuple[float, float]]:
+        def anchor(space: str) -> tuple[str, float]:
+            """The waypoint nearest the space's centroid (preferring those inside it)."""
             c = g["spaces"][space]
             inside = [w for w in wps.values() if w["space"] == space] or list(wps.values())
             best = min(inside, key=lambda w: (math.hypot(w["x"] - c["x"], w["y"] - c["y"]),
                                               w["id"]))
-            return best["id"], math.hypot(best["x"] - c["x"], best["y"] - c["y"]), (c["x"], c["y"])
+            return best["id"], math.hypot(best["x"] - c["x"], best["y"] - c["y"])
 
-        wa, da, ca = anchor(a.id)
-        wb, db, cb = anchor(b.id)
+        if a.id not in g["spaces"] or b.id not in g["spaces"]:
+            self._route_cache = None
+            self._names = ("", {})
+            raise GraphError("the current epoch changed during the query; ask again")
+        wa, da = anchor(a.id)
+        wb, db = anchor(b.id)
         found = _dijkstra(g["adj"], wa, wb)
         if found is None:
             return RouteAnswer(False, a.id, b.id, [], None, [])
@@ -772,7 +824,6 @@ class WorldClient:
                 spaces.append(p["space"])
         if spaces[-1] != b.id:
             spaces.append(b.id)
-        _ = (ca, cb)
         return RouteAnswer(True, a.id, b.id, pts, length + da + db, spaces)
 
     def epoch_elements(self, epoch: str | None = None) -> dict[str, Any]:
@@ -823,7 +874,7 @@ class WorldClient:
                             break
                     return keys, rows
 
-                return session.execute_read(work)  # type: ignore[no-any-return]
+                return session.execute_read(work)
         except (ServiceUnavailable, OSError) as exc:
             raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
         except Neo4jError as exc:

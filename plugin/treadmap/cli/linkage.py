@@ -145,13 +145,10 @@ def _sweep(table: pa.Table, lls: list[float], *, grid: Grid, lt: float,
            max_speed: float | None) -> list[tuple[float, int]]:
     from treadmap.linkage import sweep_max_vote
 
-    curve = []
     with _progress() as bar:
         task = bar.add_task("LL sweep", total=len(lls))
-        for value in lls:
-            curve.extend(sweep_max_vote(table, [value], grid=grid, lt=lt, max_speed=max_speed))
-            bar.advance(task)
-    return curve
+        return sweep_max_vote(table, lls, grid=grid, lt=lt, max_speed=max_speed,
+                              on_step=lambda _ll, _m: bar.advance(task))
 
 
 def tune(
@@ -179,7 +176,7 @@ def tune(
     Example: treadmap tune sightings.csv --lls 0,0.1,0.2,0.3,0.4,0.6,0.8,1
     """
     from treadmap.cli import settings_of
-    from treadmap.linkage import settle_ll
+    from treadmap.linkage import segments_of_table, settle_ll
 
     settings = settings_of(ctx)
     if not 0 < tol < 1:
@@ -188,6 +185,12 @@ def tune(
     table = read_input(input_file, settings)
     grid = _grid(settings, cell, origin)
     lt_v = settings.linkage.lt if lt is None else lt
+    segs = segments_of_table(table, lt=lt_v)
+    n_seg = segs.num_rows
+    console.print(f"{table.num_rows:,} sightings of {len(set(segs['person'].to_pylist())):,} "
+                  f"person(s) in {n_seg:,} LT segments (split at gaps >= LT); mean step "
+                  f"{sum(segs['path_m'].to_pylist()) / max(table.num_rows - n_seg, 1):.3f} m",
+                  highlight=False)
     curve = _sweep(table, values, grid=grid, lt=lt_v, max_speed=max_speed)
     settle = settle_ll(curve, tol=tol)
     t = Table("LL (m)", "max link vote", title=f"max link vote vs LL (cell {grid.cell:g} m, "

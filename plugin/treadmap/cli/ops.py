@@ -35,7 +35,8 @@ def serve(
         int | None, typer.Option("--max-runs", help="Exit after this many runs (demo, tests).")
     ] = None,
     cron: Annotated[
-        str | None, typer.Option("--cron", help="Cron expression (UTC) instead of [schedule] cron.")
+        str | None,
+        typer.Option("--cron", help="Cron expression (UTC) instead of \\[schedule] cron."),
     ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="Logging level.")] = "info",
 ) -> None:

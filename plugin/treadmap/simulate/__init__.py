@@ -57,8 +57,11 @@ __all__ = [
 
 #: Default start of day 0: Monday 2026-01-05, 08:00 UTC.
 DEFAULT_START = dt.datetime(2026, 1, 5, 8, 0, tzinfo=dt.UTC)
+#: Default (immutable) sensor model and routine.
+DEFAULT_SENSOR = SensorModel()
+DEFAULT_ROUTINE = Routine()
 #: Version of the simulator's behaviour, recorded in the sidecar.
-SIMULATOR_VERSION = "1"
+SIMULATOR_VERSION = "2"
 
 SCHEMA = pa.schema(
     [
@@ -115,8 +118,8 @@ def run(
     hours: float,
     days: int = 1,
     seed: int,
-    sensor: SensorModel = SensorModel(),
-    routine: Routine = Routine(),
+    sensor: SensorModel = DEFAULT_SENSOR,
+    routine: Routine = DEFAULT_ROUTINE,
     start: dt.datetime = DEFAULT_START,
     person_prefix: str = "sim-",
 ) -> SimulationResult:
@@ -163,6 +166,8 @@ def run(
         clearance_m=routine.clearance_m,
         passage_m=routine.passage_m,
         simplify_px=routine.simplify_px,
+        route_inset_m=routine.route_inset_m,
+        route_open_m=routine.route_open_m,
     )
     if tmask is not None:
         rooms = rooms_from_truth(tmask, plan.free, res)
@@ -171,14 +176,24 @@ def run(
     layout_rng = np.random.default_rng([seed, 1])
     layout = build_layout(walk, rooms, plan.free, people=people, routine=routine, rng=layout_rng)
     doors_xy = [(d[0], d[1]) for d in rooms.doors]
-    dead = dead_zones(plan.free, res, sensor=sensor, rng=np.random.default_rng([seed, 2]), doors=doors_xy)
+    dead = dead_zones(
+        plan.free, res, sensor=sensor, rng=np.random.default_rng([seed, 2]), doors=doors_xy
+    )
     prng = np.random.default_rng([seed, 3])
     speeds = [float(v) for v in prng.uniform(routine.speed_min, routine.speed_max, people)]
     z_off = prng.standard_normal(people) * sensor.z_person_sd_m
     engine = Engine(walk, layout, routine)
     duration = hours * 3600.0
     start_us = int(start.timestamp()) * 1_000_000 + start.microsecond
-    cols: dict[str, list[np.ndarray]] = {"t": [], "x": [], "y": [], "z": [], "o": [], "s": [], "p": []}
+    cols: dict[str, list[np.ndarray]] = {
+        "t": [],
+        "x": [],
+        "y": [],
+        "z": [],
+        "o": [],
+        "s": [],
+        "p": [],
+    }
     per_person: list[list[tuple[np.ndarray, ...]]] = [[] for _ in range(people)]
     totals = {"trips": 0, "stuck": 0, "walking_s": 0.0, "retries": 0, "stalls": 0, "recoveries": 0}
     rooms_seen: set[int] = set()
@@ -264,14 +279,21 @@ def simulate(
     hours: float,
     days: int = 1,
     seed: int,
-    sensor: SensorModel = SensorModel(),
+    sensor: SensorModel = DEFAULT_SENSOR,
     start: dt.datetime = DEFAULT_START,
-    routine: Routine = Routine(),
+    routine: Routine = DEFAULT_ROUTINE,
 ) -> pa.Table:
     """Sightings of simulated office workers (see :func:`run`); a pyarrow Table in the contract."""
     return run(
-        plan, truth=truth, people=people, hours=hours, days=days, seed=seed, sensor=sensor,
-        start=start, routine=routine,
+        plan,
+        truth=truth,
+        people=people,
+        hours=hours,
+        days=days,
+        seed=seed,
+        sensor=sensor,
+        start=start,
+        routine=routine,
     ).table
 
 

@@ -64,6 +64,7 @@ class Routine:
     desk_area_m2: float = 8.0
     max_walk_s: float = 600.0
     route_inset_m: float = 0.08
+    route_open_m: float = 0.1
     corner_m: float = 0.3
     arrive_m: float = 0.15
     stall_s: float = 15.0
@@ -88,7 +89,9 @@ class Layout:
     entrance: int
 
 
-def _room_pixels(rooms: Rooms, ok: npt.NDArray[np.bool_]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def _room_pixels(
+    rooms: Rooms, ok: npt.NDArray[np.bool_]
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     from scipy import ndimage as ndi
 
@@ -137,6 +140,8 @@ def build_layout(
     res = walk.resolution
     rows_total = walk.mask.shape[0]
     ok = walk.mask & (walk.depth_m >= routine.place_margin_m)
+    rr_ok, cc_ok = np.nonzero(ok)
+    ok[rr_ok, cc_ok] = walk.routable(rr_ok, cc_ok)
     pix = _room_pixels(rooms, ok)
     if not pix:
         raise InputError("floor plan: no room is reachable in the walkable area")
@@ -158,7 +163,9 @@ def build_layout(
     by_area = sorted(others, key=lambda i: (-rooms.area_m2[i], i))
     n_meet = min(3, max(1, round(len(others) / 8)))
     meeting_rooms = [i for i in by_area[:n_meet] if rooms.area_m2[i] >= 12.0] or by_area[:1]
-    offices = [i for i in others if i not in meeting_rooms] or others
+    # small buildings: meeting rooms are offices too
+    offices = [i for i in others if i not in meeting_rooms] if len(others) > 3 else list(others)
+    offices = offices or others
     # desk slots: spread people over offices, at most one per desk_area_m2 (then double up)
     cap = {i: max(1, int(rooms.area_m2[i] // routine.desk_area_m2)) for i in offices}
     order = [int(i) for i in rng.permutation(offices)]
@@ -321,19 +328,10 @@ class Engine:
         self._inside = walk.polygon
         shapely.prepare(self._inside)
         self._inner = walk.polygon.buffer(-0.08)
-        # inset, then opened (slivers between nearby holes would derail the funnel algorithm)
-        inset = (
-            walk.polygon.buffer(-routine.route_inset_m, quad_segs=2)
-            .buffer(-0.05, quad_segs=2)
-            .buffer(0.05, quad_segs=2)
-            .simplify(0.01)
-        )
-        parts = [g for g in shapely.get_parts(inset) if isinstance(g, shapely.Polygon)]
-        if not parts:
-            raise InputError("floor plan: walkable area too narrow for routing")
-        self._route_poly = max(parts, key=lambda g: g.area)
-        shapely.prepare(self._route_poly)
+        self._route_poly = walk.route
         self.router = jps.RoutingEngine(self._route_poly)
+        # JuPedSim's own view of the walkable area (its triangulation may differ from shapely's)
+        self._sim_area = jps.RoutingEngine(walk.polygon)
         self.stage = self.sim.add_direct_steering_stage()
         self.journey = self.sim.add_journey(jps.JourneyDescription([self.stage]))
         self._events: list[tuple[float, int, int]] = []
@@ -347,7 +345,26 @@ class Engine:
             corners.append(b)
         if math.hypot(sa[0] - a[0], sa[1] - a[1]) > 1e-9:
             corners.insert(0, sa)
-        return corners
+        out: list[tuple[float, float]] = []
+        prev = a
+        for c in corners:
+            q = c if self._sim_area.is_routable(c) else self._pull_in(prev, c)
+            if q is not None:
+                out.append(q)
+                prev = q
+        if not out:
+            raise RuntimeError("no routable corner on the path")
+        return out
+
+    def _pull_in(
+        self, prev: tuple[float, float], c: tuple[float, float]
+    ) -> tuple[float, float] | None:
+        """A point near corner ``c``, towards ``prev``, that JuPedSim accepts as a target."""
+        for f in (0.05, 0.1, 0.2, 0.35, 0.5):
+            q = (c[0] + f * (prev[0] - c[0]), c[1] + f * (prev[1] - c[1]))
+            if self._sim_area.is_routable(q):
+                return q
+        return None
 
     def _snap(self, q: tuple[float, float]) -> tuple[float, float]:
         if shapely.contains_xy(self._route_poly, q[0], q[1]):
@@ -372,7 +389,9 @@ class Engine:
             if size < 2:
                 continue
             who = np.sort(rng.choice(people, size=size, replace=False))
-            out.append(_Meeting(t0, t0 + length, room, {int(p): seats[k] for k, p in enumerate(who)}))
+            out.append(
+                _Meeting(t0, t0 + length, room, {int(p): seats[k] for k, p in enumerate(who)})
+            )
         out.sort(key=lambda m: (m.t0, m.room))
         return out
 
@@ -392,9 +411,7 @@ class Engine:
             return m.seats[p.idx], "meeting"
         if now >= p.leave:
             return lay.entrance, "exit"
-        if p.purpose != "desk" and (
-            p.purpose != "visit" or p.rng.random() >= r.chain_visit_prob
-        ):
+        if p.purpose != "desk" and (p.purpose != "visit" or p.rng.random() >= r.chain_visit_prob):
             return p.desk, "desk"
         if p.rng.random() < r.colleague_visit_prob and len(lay.desks) > 1:
             other = int(p.rng.integers(len(lay.desks) - 1))
@@ -431,7 +448,11 @@ class Engine:
 
     # ----------------------------------------------------------------- simulation
     def run_day(
-        self, people: int, duration: float, rng_day: np.random.Generator, person_rngs: list[np.random.Generator],
+        self,
+        people: int,
+        duration: float,
+        rng_day: np.random.Generator,
+        person_rngs: list[np.random.Generator],
         speeds: list[float],
     ) -> tuple[list[Track], list[set[int]], DayStats]:
         """Simulate one day of ``duration`` seconds; times are seconds from the day's start."""
@@ -617,8 +638,10 @@ class Engine:
             p = persons[walking[aid]]
             q = shapely.ops.nearest_points(self._inner, shapely.Point(x, y))[0]
             self.sim.mark_agent_for_removal(aid)
-            p.pausing = True
-            p.resume_at = (float(q.x), float(q.y))
+            if p.resumes < self.routine.max_resumes:
+                p.pausing = True
+                p.resume_at = (float(q.x), float(q.y))
+            # else: removed for good; _arrive() moves the person on without walking
         stats.recoveries += 1
 
     def _push(self, t: float, person: int) -> None:
@@ -627,7 +650,6 @@ class Engine:
 
     def _arrive(self, p: _Person, now: float, duration: float, stats: DayStats) -> None:
         dest_xy = self.layout.places[p.dest]
-        x_last, y_last = p.x[-1], p.y[-1]
         if p.arrived:
             p.vertex(now, dest_xy, False)
             p.ends.append(now)

@@ -7,6 +7,7 @@ corner, x right, y up (see :mod:`treadmap.floorplan`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,12 +44,23 @@ class Walkable:
         Distance in metres from each ``mask`` pixel to the nearest pixel outside it.
     resolution : float
         Metres per pixel.
+    route : shapely.Polygon
+        The polygon paths are planned in: ``polygon`` inset by ``route_inset_m`` and opened
+        by ``route_open_m`` (its largest part); every place people go to lies inside it.
     """
 
     polygon: shapely.Polygon
     mask: BoolMask
     depth_m: npt.NDArray[np.float32]
     resolution: float
+    route: shapely.Polygon
+
+    def routable(self, rows: npt.NDArray[np.int64], cols: npt.NDArray[np.int64]) -> BoolMask:
+        """True for pixels whose centre lies inside :attr:`route`."""
+        h = self.mask.shape[0]
+        x = (cols + 0.5) * self.resolution
+        y = (h - rows - 0.5) * self.resolution
+        return np.asarray(shapely.contains_xy(self.route, x, y))
 
 
 def largest_component(mask: BoolMask) -> BoolMask:
@@ -85,6 +97,8 @@ def build_walkable(
     passage_m: float = 0.35,
     simplify_px: float = 0.75,
     min_hole_m2: float = 0.0,
+    route_inset_m: float = 0.08,
+    route_open_m: float = 0.1,
 ) -> Walkable:
     """Walkable polygon of a floor plan for JuPedSim.
 
@@ -105,6 +119,10 @@ def build_walkable(
     clearance_m, passage_m, simplify_px, min_hole_m2 : float, keyword-only
         Erosion radius, narrowest passage kept (for the agents' bodies), simplification
         tolerance in pixels and the smallest obstacle hole kept.
+    route_inset_m, route_open_m : float, keyword-only
+        Inset and opening radius of the routing polygon (see :class:`Walkable`): path corners
+        then stay clear of walls, and slivers between nearby obstacles, which derail the
+        funnel algorithm, are closed.
 
     Raises
     ------
@@ -128,9 +146,21 @@ def build_walkable(
     poly = shapely.geometry.polygon.orient(poly)
     if not poly.is_valid or poly.is_empty:
         raise InputError("floor plan: could not build a valid walkable polygon")
-    # The mask used for placing people is the part of the raster inside the final polygon.
+    inset = (
+        poly.buffer(-route_inset_m, quad_segs=2)
+        .buffer(-route_open_m, quad_segs=2)
+        .buffer(route_open_m, quad_segs=2)
+        .simplify(0.01)
+    )
+    parts = [
+        g for g in shapely.get_parts(inset) if isinstance(g, shapely.Polygon) and not g.is_empty
+    ]
+    if not parts:
+        raise InputError("floor plan: walkable area too narrow for routing")
+    route = max(parts, key=lambda g: g.area)
+    shapely.prepare(route)
     depth = (ndi.distance_transform_edt(main) * resolution).astype(np.float32)
-    return Walkable(polygon=poly, mask=main, depth_m=depth, resolution=resolution)
+    return Walkable(polygon=poly, mask=main, depth_m=depth, resolution=resolution, route=route)
 
 
 def _largest_polygon(geom: shapely.Geometry) -> shapely.Polygon:
@@ -159,7 +189,8 @@ class Rooms:
     doors : list of (float, float, int, int)
         Doorway centres in metres and the two room ids they join.
     hub : int
-        The room with most doorways (the corridor people pass through), 0 if none.
+        The corridor people pass through (0 if none): the room maximising
+        ``doorways · sqrt(elongation)``, elongation = area / (2 · largest inner radius)².
     source : str
         ``"truth"`` (GT segmentation) or ``"free"`` (derived from the plan by erosion).
     """
@@ -215,6 +246,20 @@ def rooms_from_free(free: BoolMask, resolution: float, *, door_halfwidth_m: floa
     return _finish(labels, area, sep, resolution, "free")
 
 
+def _elongation(
+    labels: npt.NDArray[np.int32], area: npt.NDArray[np.float64], resolution: float
+) -> dict[int, float]:
+    """Area over the square of the widest inscribed disk's diameter, per room (corridors ≫ 1)."""
+    out: dict[int, float] = {}
+    for i, sl in enumerate(ndi.find_objects(labels), start=1):
+        if sl is None or area[i] <= 0:
+            continue
+        sub = np.pad(labels[sl] == i, 1)
+        r = float(ndi.distance_transform_edt(sub).max()) * resolution
+        out[i] = float(area[i]) / max(2.0 * r, resolution) ** 2
+    return out
+
+
 def _finish(
     labels: npt.NDArray[np.int32],
     area: npt.NDArray[np.float64],
@@ -247,5 +292,8 @@ def _finish(
     rooms = Rooms(labels=labels, area_m2=area, doors=doors, source=source)
     ids = [int(i) for i in np.unique(labels) if i > 0]
     if ids:
-        rooms.hub = max(ids, key=lambda i: (rooms.degree(i), area[i], -i))
+        elong = _elongation(labels, area, resolution)
+        rooms.hub = max(
+            ids, key=lambda i: (rooms.degree(i) * math.sqrt(elong.get(i, 1.0)), area[i], -i)
+        )
     return rooms

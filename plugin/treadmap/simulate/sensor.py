@@ -152,7 +152,10 @@ def observe(
     t_lo = max(float(track.piece_start.min()), window[0])
     t_hi = min(float(track.piece_end.max()), window[1])
     period = 1.0 / sensor.rate_hz
-    n = int(max(t_hi - t_lo, 0.0) * sensor.rate_hz * (1.0 + sensor.jitter) / (1.0 - sensor.jitter)) + 2
+    n = (
+        int(max(t_hi - t_lo, 0.0) * sensor.rate_hz * (1.0 + sensor.jitter) / (1.0 - sensor.jitter))
+        + 2
+    )
     steps = period * (1.0 + rng.uniform(-sensor.jitter, sensor.jitter, n))
     ts = t_lo + rng.uniform(0.0, period) + np.cumsum(steps) - steps[0]
     err = rng.standard_normal((n, 2)) * sensor.sigma_m

@@ -49,8 +49,7 @@ __all__ = [
 def analyse_diagram(ld: LinkageDiagram, *,
                     settings: TopologySettings | None = None) -> TopologyResult:
     """Every product of the topology stage in movement mode (see :class:`TopologyResult`)."""
-    door_width = float(getattr(settings, "door_width", 1.5)) if settings is not None else 1.5
-    space = free_space_estimate(ld, door_width=door_width)
+    space = free_space_estimate(ld)
     return analyse(space, settings=settings, mode="movement")
 
 

@@ -1,23 +1,28 @@
 """Linked space: the Linkage Diagram as a sub-cell raster (paper §5, Figures 5 and 8).
 
-The raster is the *doubled lattice* of the cell grid, pixel size ``cell / 2``: pixel ``(2j+1, 2i+1)``
-is cell ``(i, j)``, pixel ``(2j+1, 2i+2)`` the edge between cells ``(i, j)`` and ``(i+1, j)``,
-pixel ``(2j+2, 2i+1)`` the edge to ``(i, j+1)``, and even/even pixels the corners between four
-cells. In :func:`linked_space` (the paper's construction) a cell is free when it has a linked
-edge and an edge pixel is free only when its edge is linked, so a wall between two visited cells
-with no link is an obstacle (Figure 5); unlinked space is occupied.
+The raster is the *doubled lattice* of the cell grid, pixel size ``cell / 2``: pixel
+``(2j+1, 2i+1)`` is cell ``(i, j)``, pixel ``(2j+1, 2i+2)`` the edge between cells ``(i, j)``
+and ``(i+1, j)``, pixel ``(2j+2, 2i+1)`` the edge to ``(i, j+1)``, and even/even pixels the
+corners between four cells. In :func:`linked_space` (the paper's construction) a cell is free
+when it has a linked edge and an edge pixel is free only when its edge is linked, so a wall
+between two visited cells with no link is an obstacle (Figure 5); unlinked space is occupied.
 
-The thresholded links of a working week form a net of one-cell tracks, not free space. Before
-the skeleton, :func:`free_space_estimate` turns them into a filled estimate:
+The thresholded links of a working week are not free space: they form a net of one-cell
+tracks, and — worse — reflection outliers (a sighting metres off, linked out and back) radiate
+links through walls from every busy place, more the more data there is. Before the skeleton,
+:func:`free_space_estimate` builds a robust estimate instead:
 
-* **Trusted links.** A link through a wall (reflection outliers, obstruction gaps) is rare and
-  comes from one person; an edge is trusted when at least ``min_persons`` people voted for it.
-* **Seen space.** A cell where people were sighted repeatedly is free (seated, standing); links
-  fill the dead spots between sightings (paper §4).
-* **Walls.** An edge between two cells both crossed by trusted links but with no vote at all is
-  a wall: people walk on both sides and never through it.
-* **Closing** at a scale below the door width fills the gaps between tracks (a room's
-  interior) but cannot open a door that is not there; walls are re-imposed afterwards.
+* **Seen space.** A cell where people were sighted at least ``min_sightings`` times is free.
+  Outliers scatter single sightings over tens of square metres, so repeated sightings are
+  real; links through walls carry votes, not sightings.
+* **Trusted links** — a linked edge carrying at least ``share`` of the strongest traffic within
+  ``local_m`` — may bridge dead spots up to ``bridge_cells`` cells from seen space (default 0:
+  on simulated weeks every bridge let echoes through walls merge rooms).
+* **Walls** (Figure 5). An edge between two cells people walk through (trusted links) that no
+  link crosses is a wall; seated people do not link neighbouring seats, so seen-only cells
+  never make walls.
+* **Closing** at half a cell fills the gaps between sightings inside lanes but never a whole
+  cell, which is what a thin wall between two lanes looks like; walls are re-imposed after.
 """
 
 from __future__ import annotations
@@ -158,16 +163,14 @@ def linked_space(ld: LinkageDiagram) -> Space:
 
 
 def free_space_estimate(
-    ld: LinkageDiagram, *, door_width: float = 1.5, min_sightings: int = 3,
-    share: float = 0.2, local_m: float = 1.0, bridge_cells: int = 2,
+    ld: LinkageDiagram, *, min_sightings: int = 3, share: float = 0.2, local_m: float = 1.0,
+    bridge_cells: int = 0, close_m: float | None = None,
 ) -> Space:
     """Filled free-space estimate from the Linkage Diagram (see the module docstring).
 
     Parameters
     ----------
     ld : LinkageDiagram
-    door_width : float, keyword-only
-        The closing scale is a quarter of it (gaps narrower than half a door are filled).
     min_sightings : int, keyword-only
         Sightings that make a cell *seen*. Reflection outliers scatter single sightings over
         metres, so a cell seen repeatedly is occupied space, not an artefact.
@@ -175,6 +178,10 @@ def free_space_estimate(
         A linked edge is trusted when its votes reach ``share`` of the strongest linked edge
         within ``local_m`` metres. A link through a wall (an outlier's out-and-back, a corner
         cut while unseen) is weak compared with the traffic it radiates from.
+    bridge_cells : int, keyword-only
+        How far (cells) from seen space trusted links may add free space.
+    close_m : float, keyword-only
+        Closing radius; default half a cell.
     """
     layers = cell_layers(ld)
     seen = layers.sightings >= min_sightings
@@ -192,7 +199,7 @@ def free_space_estimate(
     walked = _incident(e_tr, n_tr)
     # links bridge dead spots next to seen space (a dead spot is ~1 m across: one or two cells
     # from either side), they do not make free space on their own far from any sighting
-    near_seen = ndi.binary_dilation(seen, iterations=bridge_cells)
+    near_seen = ndi.binary_dilation(seen, iterations=bridge_cells) if bridge_cells > 0 else seen
     cells = seen | (walked & near_seen)
     # keep only pieces holding seen cells (strong links alone far from any sighting are suspect)
     lab, nlab = ndi.label(cells)
@@ -201,13 +208,14 @@ def free_space_estimate(
         keep[np.unique(lab[seen])] = True
         keep[0] = False
         cells = keep[lab]
-    # walls: both cells seen or walked, and (almost) nobody crossed the edge between them
+    # walls: people walk through both cells (trusted links), and nobody crossed the edge between
+    # them (Fig. 5); seated people do not link neighbouring seats, so seen-only cells never wall
     any_e = layers.e_linked
     any_n = layers.n_linked
     e_wall = np.zeros_like(e_tr)
     n_wall = np.zeros_like(n_tr)
-    e_wall[:, :-1] = cells[:, :-1] & cells[:, 1:] & ~any_e[:, :-1]
-    n_wall[:-1, :] = cells[:-1, :] & cells[1:, :] & ~any_n[:-1, :]
+    e_wall[:, :-1] = walked[:, :-1] & walked[:, 1:] & ~any_e[:, :-1]
+    n_wall[:-1, :] = walked[:-1, :] & walked[1:, :] & ~any_n[:-1, :]
     e_open = np.zeros_like(e_tr)
     n_open = np.zeros_like(n_tr)
     e_open[:, :-1] = cells[:, :-1] & cells[:, 1:] & ~e_wall[:, :-1]
@@ -222,9 +230,13 @@ def free_space_estimate(
     corners = _lattice(zero, zero, zero, np.ones_like(cells))
     wall_lat |= ndi.binary_dilation(wall_lat, structure=np.ones((3, 3), bool)) & corners
     res = ld.grid.cell / 2.0
-    r = max(1, int(np.floor(door_width / 4.0 / res)))
+    # a thin wall shows as a one-cell gap between the lanes on its two sides: the closing may
+    # fill only narrower gaps (half a cell), never a whole cell
+    r = max(1, int(np.floor((res if close_m is None else close_m) / res + 1e-9)))
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
     disk = (xx * xx + yy * yy) <= r * r
     closed = ndi.binary_closing(np.pad(lat, r + 1), structure=disk)[r + 1:-r - 1, r + 1:-r - 1]
     free = (closed | lat) & ~wall_lat
-    return _space_of(layers, ld, free)
+    space = _space_of(layers, ld, free)
+    space.links = _lattice(walked, e_tr, n_tr, np.zeros_like(walked)) & ~wall_lat
+    return space

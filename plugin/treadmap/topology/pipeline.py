@@ -3,7 +3,12 @@
 skeleton with clearance (Fig. 9) → skeleton graph → refine/prune/refine (Fig. 10) → critical
 points and lines → candidate regions (Fig. 11) → doorway decision and rooms → objects (Fig. 12).
 :func:`analyse` returns a :class:`TopologyResult` holding every intermediate product (for the
-figures and for routes); :func:`to_topology` turns it into the shared :class:`treadmap.model.Topology`.
+figures and for routes); :func:`to_topology` turns it into the shared
+:class:`treadmap.model.Topology`.
+
+Movement mode differs in one stage: on linked space the doorway candidates are the bridges of
+the skeleton graph that cut off room-like parts (:mod:`treadmap.topology.movement`), not the
+clearance minima, which on a net of walking lanes mark lanes rather than doors.
 """
 
 from __future__ import annotations
@@ -13,21 +18,40 @@ from typing import Any
 
 import networkx as nx
 import numpy as np
+import numpy.typing as npt
 from scipy import ndimage as ndi
 from shapely.geometry import LineString
 
 from treadmap.config import TopologySettings
-from treadmap.model import BackbonePath, Doorway, Region, SpaceObject, Topology, Waypoint
+from treadmap.model import (
+    BackbonePath,
+    Doorway,
+    Region,
+    SpaceKind,
+    SpaceObject,
+    Topology,
+    Waypoint,
+)
 from treadmap.topology.critical import CriticalPoint, critical_points, dedupe
 from treadmap.topology.graph import simplify, skeleton_graph
+from treadmap.topology.movement import bridge_doors, gap_doors, pair_doors
 from treadmap.topology.objects import FoundObject, find_objects
-from treadmap.topology.regions import Partition, cut_regions, decide, mask_polygon, stable_id
+from treadmap.topology.regions import (
+    Cut,
+    Partition,
+    cut_regions,
+    decide,
+    mask_polygon,
+    stable_id,
+)
 from treadmap.topology.skeleton import Skeleton, skeleton_of
 from treadmap.topology.space import Space
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
 DEFAULT_DOOR_RATIO = 1.5
+#: Movement mode: a region spanning less than this is a fragment of a room, not a room.
+MIN_ROOM_EXTENT_M = 2.0
 #: Regions longer than this many widths (area / width²) are corridors.
 CORRIDOR_ELONGATION = 4.0
 
@@ -92,15 +116,47 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     skel = skeleton_of(space)
     g = skeleton_graph(skel, space.res)
     backbone = simplify(g)
-    pts = dedupe(critical_points(g, skel, space.free, space.res, max_clearance=door_width / 2),
-                 space.res)
-    labels, cuts = cut_regions(space, pts)
-    part = decide(space, skel, labels, cuts, door_ratio=door_ratio, min_room_area=min_room_area)
+    if mode == "movement":
+        pts = bridge_doors(g, skel, space)
+        pts += [c for c in pair_doors(g, skel, space)
+                if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
+                       for o in pts)]
+        labels, cuts = cut_regions(space, pts)
+        part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area)
+        known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
+                  max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
+        extent = _extents(part.rooms, space.res)
+        for a, b, cp in gap_doors(space, part.rooms, known=known):
+            small = [r for r in (a, b) if extent.get(r, 0.0) < MIN_ROOM_EXTENT_M]
+            if small:
+                # a fragment of a room cut off by a dead spot, not a room behind a door
+                keep, drop = (b, a) if a in small else (a, b)
+                part.rooms[part.rooms == drop] = keep
+                part.room_of[part.room_of == drop] = keep
+                extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
+                continue
+            part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
+            part.doors.append(len(part.cuts) - 1)
+    else:
+        pts = dedupe(critical_points(g, skel, space.free, space.res,
+                                     max_clearance=door_width / 2), space.res)
+        labels, cuts = cut_regions(space, pts)
+        part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
+                      min_room_area=min_room_area)
     objs = find_objects(space, part.rooms)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
     return res
+
+
+def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
+    """Bounding-box diagonal (metres) of every region label."""
+    out: dict[int, float] = {}
+    for k, box in enumerate(ndi.find_objects(rooms), start=1):
+        if box is not None:
+            out[k] = float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)
+    return out
 
 
 def space_sub(space: Space, box: tuple[slice, slice]) -> Space:
@@ -115,7 +171,7 @@ def _xy(space: Space, pix: tuple[int, int] | tuple[float, float]) -> tuple[float
 
 
 def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
-    """Assemble the shared :class:`~treadmap.model.Topology` (regions, doorways, objects, backbone)."""
+    """Assemble the shared :class:`~treadmap.model.Topology` (regions, doorways, objects, paths)."""
     space = res.space
     rooms = res.partition.rooms
     clear = res.skeleton.clearance
@@ -151,7 +207,7 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
             stats["dwell"] = float(space.dwell[box][mask].sum())
         if space.flow is not None:
             stats["flow"] = float(space.flow[box][mask].sum())
-        kind = "corridor" if elong >= CORRIDOR_ELONGATION else "room"
+        kind: SpaceKind = "corridor" if elong >= CORRIDOR_ELONGATION else "room"
         regions.append(Region(id=rid, polygon=poly, area_m2=area, kind=kind, stats=stats))
     doorways: list[Doorway] = []
     seen: set[str] = set()

@@ -62,7 +62,8 @@ class Partition:
     room_of: npt.NDArray[np.int32] = field(default_factory=lambda: np.zeros(1, np.int32))
 
 
-def cut_regions(space: Space, points: list[CriticalPoint]) -> tuple[npt.NDArray[np.int32], list[Cut]]:
+def cut_regions(space: Space,
+                points: list[CriticalPoint]) -> tuple[npt.NDArray[np.int32], list[Cut]]:
     """Cut free space along the critical lines and label the pieces (4-connected, Fig. 11).
 
     Line pixels are then given to the adjacent piece holding their nearest free pixel. Returns the
@@ -78,7 +79,7 @@ def cut_regions(space: Space, points: list[CriticalPoint]) -> tuple[npt.NDArray[
         cut[rr, cc] = False
     lab, _ = ndi.label(cut, structure=_FOUR)
     cuts: list[Cut] = []
-    for c, (rr, cc) in zip(points, lines, strict=True):
+    for c in points:
         # labels on the two sides of the line, sampled along its normal through p
         dj = c.q2[0] - c.q1[0]
         di = c.q2[1] - c.q1[1]

@@ -37,6 +37,9 @@ class Space:
         Mean tag height per pixel (NaN where unknown): low where people sit (Fig. 12).
     observed : bool array or None
         Pixels people were seen in or passed through (movement mode); None in map mode.
+    links : bool array or None
+        Pixels crossed by trusted links (movement mode): how people got between seen places,
+        e.g. through a doorway in a dead spot.
     """
 
     free: BoolArray
@@ -47,6 +50,7 @@ class Space:
     dwell: FloatArray | None = None
     z: FloatArray | None = None
     observed: BoolArray | None = None
+    links: BoolArray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

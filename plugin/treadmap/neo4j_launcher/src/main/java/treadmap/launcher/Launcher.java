@@ -8,12 +8,14 @@
  * Usage:
  *   java -Xmx512m -cp "classes:lib/*" treadmap.launcher.Launcher \
  *        --home DIR [--bind 127.0.0.1] [--port 0] [--pagecache 256m] [--auth] [--info FILE]
+ *        [--watch-pid PID]
  *
  * With --auth the password of user "neo4j" is read from the environment variable
  * TREADMAP_NEO4J_PASSWORD (never from the command line, which other users can see).
  * The launcher refuses a non-loopback bind unless --auth is given. Once Bolt listens it writes a
  * small JSON file (--info, default HOME/launcher.json) with the pid and the actual Bolt port, and
- * prints the same JSON on stdout; it shuts the database down cleanly on SIGTERM/SIGINT.
+ * prints the same JSON on stdout; it shuts the database down cleanly on SIGTERM/SIGINT, and
+ * when the process --watch-pid names ends (so a test session's server never outlives it).
  */
 package treadmap.launcher;
 
@@ -34,6 +36,7 @@ import org.neo4j.configuration.connectors.ConnectorType;
 import org.neo4j.dbms.api.DatabaseManagementService;
 import org.neo4j.dbms.api.DatabaseManagementServiceBuilder;
 import org.neo4j.graphdb.GraphDatabaseService;
+import org.neo4j.graphdb.QueryExecutionException;
 import org.neo4j.internal.helpers.HostnamePort;
 import org.neo4j.kernel.internal.GraphDatabaseAPI;
 
@@ -87,6 +90,7 @@ public final class Launcher {
         String pagecache = "256m";
         boolean auth = false;
         Path info = null;
+        long watchPid = 0;
         for (int i = 0; i < args.length; i++) {
             String a = args[i];
             String next = i + 1 < args.length ? args[i + 1] : null;
@@ -96,6 +100,7 @@ public final class Launcher {
                 case "--port" -> { port = Integer.parseInt(next); i++; }
                 case "--pagecache" -> { pagecache = next; i++; }
                 case "--info" -> { info = Path.of(next); i++; }
+                case "--watch-pid" -> { watchPid = Long.parseLong(next); i++; }
                 case "--auth" -> auth = true;
                 default -> fail(2, "unknown argument " + a);
             }
@@ -144,9 +149,14 @@ public final class Launcher {
             }
         }
 
-        final DatabaseManagementService dbms = new DatabaseManagementServiceBuilder(home)
-                .loadPropertiesFromFile(confFile)
-                .build();
+        final DatabaseManagementService dbms;
+        try {
+            dbms = new DatabaseManagementServiceBuilder(home).loadPropertiesFromFile(confFile).build();
+        } catch (RuntimeException e) {
+            System.err.println("treadmap-neo4j: cannot start Neo4j: " + e);
+            System.exit(5);
+            return;
+        }
         final CountDownLatch stopped = new CountDownLatch(1);
         final Path infoFile = info;
         Runtime.getRuntime().addShutdownHook(new Thread(() -> {
@@ -159,12 +169,38 @@ public final class Launcher {
             stopped.countDown();
         }, "treadmap-neo4j-shutdown"));
 
+        if (watchPid > 0) {
+            // tied to another process (e.g. a test session): shut down cleanly when it ends
+            ProcessHandle.of(watchPid).ifPresentOrElse(
+                    p -> p.onExit().thenRun(() -> System.exit(0)),
+                    () -> System.exit(0));
+        }
+        try {
+            serve(dbms, auth, password, bind, infoFile);
+        } catch (Exception e) {
+            // the database threads are not daemons: exit explicitly (the hook shuts down)
+            System.err.println("treadmap-neo4j: start failed: " + e);
+            System.exit(5);
+        }
+        stopped.await();
+    }
+
+    private static void serve(DatabaseManagementService dbms, boolean auth, String password,
+                              String bind, Path infoFile) throws IOException {
         GraphDatabaseService db = dbms.database("neo4j");
         db.executeTransactionally("RETURN 1");
         if (auth) {
             GraphDatabaseService system = dbms.database("system");
-            system.executeTransactionally(
-                    "ALTER USER neo4j SET PASSWORD $pw CHANGE NOT REQUIRED", Map.of("pw", password));
+            try {
+                system.executeTransactionally(
+                        "ALTER USER neo4j SET PASSWORD $pw CHANGE NOT REQUIRED",
+                        Map.of("pw", password));
+            } catch (QueryExecutionException e) {
+                // a restart with the same password: Neo4j refuses to "change" it, which is fine
+                if (!String.valueOf(e.getMessage()).contains("cannot be the same")) {
+                    throw e;
+                }
+            }
         }
         HostnamePort bolt = ((GraphDatabaseAPI) db).getDependencyResolver()
                 .resolveDependency(ConnectorPortRegister.class)
@@ -184,6 +220,5 @@ public final class Launcher {
         Files.move(tmp, infoFile, StandardCopyOption.ATOMIC_MOVE, StandardCopyOption.REPLACE_EXISTING);
         System.out.println(text);
         System.out.flush();
-        stopped.await();
     }
 }

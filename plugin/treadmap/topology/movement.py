@@ -1,0 +1,334 @@
+"""Doorways from the movement itself: where a room's tracks join the rest of the building.
+
+Linked space from a working week is a net of walking lanes, not a filled map: every lane is
+narrow, so clearance minima (the paper's critical points) mark lanes, not doors. What a
+map-based segmenter cannot see is how the lanes are organised. All tracks into a room with one
+door pass through that door, so in the skeleton graph of linked space the room's lanes hang off
+the rest by a single path — a *bridge* of the graph. A bridge is a doorway when the part it cuts
+off is room-like:
+
+* it spans at least ``min_extent`` metres (a desk's own spur does not),
+* people stay there: it holds at least ``min_dwell_share`` of the sightings its lanes would hold
+  if used like the building's average lane (dwell where people sit),
+* and, after removing rooms nested further in, what remains still satisfies both (a lane
+  leading to a room is not a room itself).
+
+The doorway is placed on the bridge path, midway between the junction on the corridor side and
+the junction where the room's lanes fan out, with a line across linked space there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import numpy.typing as npt
+
+from treadmap.topology.critical import CriticalPoint, _second_obstacle
+from treadmap.topology.skeleton import Skeleton
+from treadmap.topology.space import Space
+
+
+@dataclass(slots=True)
+class _Side:
+    length: float = 0.0
+    dwell: float = 0.0
+    jmin: int = 1 << 30
+    jmax: int = -1
+    imin: int = 1 << 30
+    imax: int = -1
+
+    def add(self, o: _Side) -> None:
+        self.length += o.length
+        self.dwell += o.dwell
+        self.jmin = min(self.jmin, o.jmin)
+        self.jmax = max(self.jmax, o.jmax)
+        self.imin = min(self.imin, o.imin)
+        self.imax = max(self.imax, o.imax)
+
+    def extent(self, res: float) -> float:
+        if self.jmax < 0:
+            return 0.0
+        return float(np.hypot(self.jmax - self.jmin, self.imax - self.imin) * res)
+
+    def minus(self, o: _Side) -> _Side:
+        return _Side(length=self.length - o.length, dwell=self.dwell - o.dwell,
+                     jmin=self.jmin, jmax=self.jmax, imin=self.imin, imax=self.imax)
+
+
+def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
+               dwell: npt.NDArray[np.float64], length: float) -> _Side:
+    js, is_ = np.divmod(pix, nx_)
+    return _Side(length=length, dwell=float(dwell[pix].sum()), jmin=int(js.min()),
+                 jmax=int(js.max()), imin=int(is_.min()), imax=int(is_.max()))
+
+
+def bridge_doors(
+    g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
+    min_dwell_share: float = 0.5, door_offset: float | None = 0.75,
+) -> list[CriticalPoint]:
+    """Doorway lines on the bridges of the skeleton graph that cut off room-like parts."""
+    if g.number_of_edges() == 0 or space.dwell is None:
+        return []
+    ny, nx_ = space.shape
+    res = space.res
+    # sightings near each skeleton pixel: dwell spread over a small disk so lanes collect it
+    from scipy import ndimage as ndi
+
+    spread = ndi.uniform_filter(space.dwell, size=2 * max(1, int(round(0.6 / res))) + 1) * 1.0
+    dw = spread.ravel()
+    simple = nx.Graph()
+    multi: set[tuple[int, int]] = set()
+    for u, v, d in g.edges(data=True):
+        key = (min(u, v), max(u, v))
+        if u == v:
+            continue
+        if simple.has_edge(u, v):
+            multi.add(key)
+            continue
+        simple.add_edge(u, v, pixels=d["pixels"], length=d["length"])
+    simple.add_nodes_from(g.nodes)
+    bridges = [(min(u, v), max(u, v)) for u, v in nx.bridges(simple)]
+    bridges = [b for b in bridges if b not in multi]
+    if not bridges:
+        return []
+    bset = set(bridges)
+    # 2-edge-connected components and their statistics
+    rest = simple.copy()
+    rest.remove_edges_from(bridges)
+    comp_of: dict[int, int] = {}
+    comps = sorted((sorted(c) for c in nx.connected_components(rest)), key=lambda c: c[0])
+    stats: list[_Side] = []
+    for k, c in enumerate(comps):
+        for n in c:
+            comp_of[n] = k
+        stats.append(_Side())
+    for u, v, d in simple.edges(data=True):
+        if (min(u, v), max(u, v)) in bset:
+            continue
+        stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+    for u, v, d in g.edges(data=True):
+        if u == v:
+            stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+    tree = nx.Graph()
+    tree.add_nodes_from(range(len(comps)))
+    for u, v in bridges:
+        tree.add_edge(comp_of[u], comp_of[v], bridge=(u, v))
+    total_len = sum(s.length for s in stats) + sum(
+        simple.edges[b]["length"] for b in bridges)
+    total_dwell = float(dw[np.unique(np.concatenate(
+        [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
+    dwell_per_m = total_dwell / max(total_len, 1e-9)
+    out: list[CriticalPoint] = []
+    for root_set in nx.connected_components(tree):
+        # root each bridge tree at its component with the longest lanes (the corridors)
+        root = max(sorted(root_set), key=lambda k: (stats[k].length, -k))
+        order = list(nx.dfs_postorder_nodes(tree, source=root))
+        parent = {root: -1}
+        for a, b in nx.dfs_edges(tree, source=root):
+            parent[b] = a
+        subtree: dict[int, _Side] = {}
+        claimed: dict[int, _Side] = {}  # what nested accepted rooms took away
+        for node in order:
+            s = _Side()
+            s.add(stats[node])
+            taken = _Side(length=0.0, dwell=0.0)
+            for ch in tree.neighbors(node):
+                if parent.get(ch) == node:
+                    s.add(subtree[ch])
+                    br = tree.edges[node, ch]["bridge"]
+                    e = simple.edges[br]
+                    s.add(_edge_side(e["pixels"], nx_, res, dw, e["length"]))
+                    taken.length += claimed[ch].length
+                    taken.dwell += claimed[ch].dwell
+            subtree[node] = s
+            claimed[node] = taken
+            if node == root:
+                continue
+            remain = s.minus(taken)
+            room_like = (s.extent(res) >= min_extent and remain.length >= min_extent
+                         and remain.dwell >= min_dwell_share * dwell_per_m * remain.length)
+            if room_like:
+                br = tree.edges[parent[node], node]["bridge"]
+                pix = simple.edges[br]["pixels"]
+                outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
+                if int(pix[-1]) == outer:
+                    pix = pix[::-1]
+                cp = _door_on(pix, skel, space, offset=door_offset)
+                if cp is not None:
+                    out.append(cp)
+                claimed[node] = _Side(length=s.length, dwell=s.dwell)
+    out.sort(key=lambda c: c.p)
+    return out
+
+
+def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
+             where: str = "middle", offset: float | None = None) -> CriticalPoint | None:
+    """A doorway line across linked space at the middle of a bridge path."""
+    nx_ = space.shape[1]
+    if len(pix) < 3:
+        return None
+    js, is_ = np.divmod(pix, nx_)
+    steps = np.hypot(np.diff(js), np.diff(is_))
+    s = np.concatenate([[0.0], np.cumsum(steps)])
+    if offset is not None:
+        # the lane from the corridor joins it on the corridor's centre line, about half a
+        # corridor (≈ half a door width) from the wall: the door is that far from the outer end
+        k = int(np.searchsorted(s, min(offset / space.res, s[-1] / 2.0)))
+    elif where == "narrowest":
+        # all passers squeeze through the door: the lanes are narrowest there; the middle of
+        # the narrowest stretch (ties: the one nearest the path's middle)
+        c = skel.clearance.ravel()[pix][1:-1]
+        low = np.flatnonzero(c <= c.min() + 1e-9) + 1
+        k = int(low[np.argmin(np.abs(s[low] - s[-1] / 2.0))])
+    else:
+        k = int(np.searchsorted(s, s[-1] / 2.0))
+    k = min(max(k, 1), len(pix) - 2)
+    j, i = int(js[k]), int(is_[k])
+    q1 = (int(skel.nearest[0, j, i]), int(skel.nearest[1, j, i]))
+    radius = int(np.ceil(3.0 * np.hypot(q1[0] - j, q1[1] - i))) + 3
+    q2 = _second_obstacle(space.free, (j, i), q1, radius)
+    if q2 is None:
+        return None
+    width = float(np.hypot(q1[0] - q2[0], q1[1] - q2[1]) * space.res)
+    return CriticalPoint(p=(j, i), q1=q1, q2=q2, clearance=float(skel.clearance[j, i]),
+                         width=width, prominence=0.0, edge=(-1, -1, -1))
+
+
+def gap_doors(
+    space: Space, rooms: npt.NDArray[np.int32], *, max_gap_m: float = 1.2,
+    known: set[tuple[int, int]] | None = None,
+) -> list[tuple[int, int, CriticalPoint]]:
+    """Doorways in dead spots: trusted links joining two separate regions across a short gap.
+
+    Where the positioning system is blind (a dead spot in a doorway), nobody is sighted but
+    the links of everyone passing still cross it (paper §4: links "provide data within dead
+    spots"). Each region grows into link-only pixels for half of *max_gap_m*; where two
+    regions' fronts meet, they are joined by a doorway there (at the contact with most
+    traffic). Pairs in *known* (already joined by a doorway) are skipped.
+    """
+    if space.links is None:
+        return []
+    from scipy import ndimage as ndi
+
+    bridge = space.links & ~space.free
+    if not bridge.any():
+        return []
+    lab = rooms.astype(np.int32).copy()
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+    for _ in range(max(1, int(np.ceil(max_gap_m / 2.0 / space.res)))):
+        grown = ndi.grey_dilation(lab, footprint=cross)
+        new = (lab == 0) & bridge & (grown > 0)
+        if not new.any():
+            break
+        lab[new] = grown[new]
+    flow = space.flow if space.flow is not None else np.ones(lab.shape)
+    best: dict[tuple[int, int], tuple[float, int, int, int, int]] = {}
+    for axis in (0, 1):
+        a = lab[:-1, :] if axis == 0 else lab[:, :-1]
+        b = lab[1:, :] if axis == 0 else lab[:, 1:]
+        m = (a > 0) & (b > 0) & (a != b)
+        js, is_ = np.nonzero(m)
+        for j, i in zip(js.tolist(), is_.tolist(), strict=True):
+            j2, i2 = (j + 1, i) if axis == 0 else (j, i + 1)
+            if not (bridge[j, i] or bridge[j2, i2]):
+                continue  # regions touching through free space are separated by a cut already
+            la, lb = int(lab[j, i]), int(lab[j2, i2])
+            key = (min(la, lb), max(la, lb))
+            if known is not None and key in known:
+                continue
+            f = float(flow[j, i] + flow[j2, i2])
+            cur = best.get(key)
+            if cur is None or (f, -j, -i) > (cur[0], -cur[1], -cur[2]):
+                best[key] = (f, j, i, j2, i2)
+    out: list[tuple[int, int, CriticalPoint]] = []
+    half = max(1, int(round(0.45 / space.res)))
+    for key in sorted(best):
+        _, j, i, j2, i2 = best[key]
+        dj, di = j2 - j, i2 - i  # unit step across the contact; the doorway runs across it
+        q1 = (j - di * half, i + dj * half)
+        q2 = (j + di * half, i - dj * half)
+        cp = CriticalPoint(p=(j, i), q1=q1, q2=q2,
+                           clearance=float(space.res * half), width=float(2 * half * space.res),
+                           prominence=0.0, edge=(-1, -1, -1))
+        out.append((key[0], key[1], cp))
+    return out
+
+
+def pair_doors(
+    g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
+    min_dwell_share: float = 0.5, door_offset: float | None = 0.75, max_side_frac: float = 0.5,
+) -> list[CriticalPoint]:
+    """Doorways of rooms with two openings (or lanes looping through one door twice).
+
+    A room entered through two doors hangs off the rest by two paths — a 2-edge cut of the
+    refined skeleton graph. Every pair of edges whose removal cuts off a room-like part (as in
+    :func:`bridge_doors`, holding at most *max_side_frac* of all lanes) gives two doorways;
+    smaller rooms are taken first and a lane belongs to one room only.
+    """
+    from treadmap.topology.graph import refine
+
+    if g.number_of_edges() == 0 or space.dwell is None:
+        return []
+    from scipy import ndimage as ndi
+
+    res = space.res
+    nx_ = space.shape[1]
+    spread = ndi.uniform_filter(space.dwell, size=2 * max(1, int(round(0.6 / res))) + 1)
+    dw = spread.ravel()
+    h = refine(g)
+    simple = nx.Graph()
+    for u, v, d in sorted(h.edges(data=True), key=lambda e: (e[0], e[1], e[2]["length"])):
+        if u == v or simple.has_edge(u, v):
+            continue
+        simple.add_edge(u, v, pixels=d["pixels"], length=d["length"],
+                        side=_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+    if simple.number_of_edges() < 3:
+        return []
+    bridges = {(min(u, v), max(u, v)) for u, v in nx.bridges(simple)}
+    total = _Side()
+    for _, _, d in simple.edges(data=True):
+        total.add(d["side"])
+    dwell_per_m = total.dwell / max(total.length, 1e-9)
+    found: list[tuple[float, tuple[int, int], tuple[int, int], frozenset[int]]] = []
+    edges = sorted((min(u, v), max(u, v)) for u, v in simple.edges())
+    for e1 in edges:
+        if e1 in bridges:
+            continue
+        rest = simple.copy()
+        rest.remove_edge(*e1)
+        for u, v in nx.bridges(rest):
+            e2 = (min(u, v), max(u, v))
+            if e2 in bridges or e2 <= e1:
+                continue
+            rest.remove_edge(*e2)
+            comp = nx.node_connected_component(rest, e1[0])
+            rest.add_edge(*e2, **simple.edges[e2])
+            other = set(simple.nodes) - comp
+            side_nodes = comp if len(comp) <= len(other) else other
+            side = _Side()
+            for a, b, d in simple.subgraph(side_nodes).edges(data=True):
+                side.add(d["side"])
+            if side.length > max_side_frac * total.length:
+                continue
+            if (side.extent(res) >= min_extent and side.length >= min_extent
+                    and side.dwell >= min_dwell_share * dwell_per_m * side.length):
+                found.append((side.length, e1, e2, frozenset(side_nodes)))
+    found.sort(key=lambda t: (t[0], t[1], t[2]))
+    taken: set[int] = set()
+    out: list[CriticalPoint] = []
+    for _, e1, e2, nodes in found:
+        if nodes & taken:
+            continue
+        taken |= nodes
+        for e in (e1, e2):
+            pix = simple.edges[e]["pixels"]
+            inner = e[0] if e[0] in nodes else e[1]
+            if int(pix[0]) == inner:
+                pix = pix[::-1]
+            cp = _door_on(pix, skel, space, offset=door_offset)
+            if cp is not None:
+                out.append(cp)
+    out.sort(key=lambda c: c.p)
+    return out

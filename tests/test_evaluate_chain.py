@@ -1,0 +1,69 @@
+"""``tools/evalchain.py`` (``make eval``): plan discovery, peer cells, caching, robustness."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from conftest import ROOT, shared_path
+
+
+def load_chain() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("evalchain", ROOT / "tools" / "evalchain.py")
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["evalchain"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+DEV = ["Freiburg101_scan", "Freiburg52_scan", "lab_a_scan", "lab_b_scan", "lab_d_scan",
+       "lab_intel", "lab_ipa", "office_a", "office_b", "office_c", "office_e", "office_f",
+       "office_g", "office_i"]
+
+
+def test_dev_plans_are_the_fourteen_furnished_gt_plans() -> None:
+    shared_path("floorplans", "ipa")
+    assert load_chain().dev_plans() == DEV
+
+
+def test_peer_cells_scores_and_cache(tmp_path: Path) -> None:
+    shared_path("floorplans", "peer-segmentations")
+    ec = load_chain()
+    cfg = ec.Config(cache=tmp_path, run_ours=False, run_map=False)
+    stages: list[tuple[str, str]] = []
+    res = ec.run_plan("lab_ipa", cfg, lambda p, s: stages.append((p, s)))
+    assert set(res) == {"Voronoi", "DuDe", "MAORIS"}
+    for cell in res.values():
+        assert cell["error"] is None
+        assert 0.8 < cell["metrics"]["recall"] <= 1.0
+    assert any(s.startswith("scoring") for _, s in stages)
+    # Second run: every score comes from the cache.
+    stages.clear()
+    again = ec.run_plan("lab_ipa", cfg, lambda p, s: stages.append((p, s)))
+    assert again == res
+    assert not any(s.startswith("scoring") for _, s in stages)
+
+
+def test_failing_stage_goes_into_the_cell(tmp_path: Path) -> None:
+    shared_path("floorplans", "ipa")
+    ec = load_chain()
+    ec.TREADMAP[:] = [str(tmp_path / "no-such-treadmap")]  # the map stage cannot start
+    cfg = ec.Config(cache=tmp_path, run_ours=False, run_map=True)
+    res = ec.run_plan("lab_ipa", cfg, lambda p, s: None)
+    assert res["ours·map"]["error"]
+    assert res["Voronoi"]["error"] is None  # the other methods still ran
+    table, means, md = ec.render({"lab_ipa": res}, cfg)
+    assert "ours·map" in md and "| lab_ipa | Voronoi |" in md
+    summary = ec.summarise({"lab_ipa": res})
+    assert summary["ours·map"]["plans"] == 0 and summary["Voronoi"]["plans"] == 1
+
+
+def test_unknown_plan_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    shared_path("floorplans", "ipa")
+    assert load_chain().main(["--plans", "nowhere", "--no-ours", "--no-map"]) == 2
+    assert "unknown plan" in capsys.readouterr().out
