@@ -304,7 +304,10 @@ def lag_shortcut(df: Any) -> set[tuple[str, int, int]]:
 
 
 def movingpandas_pipeline(df: Any) -> set[tuple[str, int, int]]:
-    """ObservationGapSplitter(LT) + MinDistanceGeneralizer(LL): consecutive kept points link."""
+    """ObservationGapSplitter(LT) + MinDistanceGeneralizer(LL): consecutive kept points link.
+
+    Coordinates are metres, declared as a projected CRS (EPSG:3857) so distances are planar.
+    """
     import warnings
     from datetime import timedelta
 
@@ -313,13 +316,14 @@ def movingpandas_pipeline(df: Any) -> set[tuple[str, int, int]]:
 
     warnings.filterwarnings("ignore")
     gdf = gpd.GeoDataFrame(df[["person", "t"]].copy(),
-                           geometry=gpd.points_from_xy(df["x"], df["y"]), crs=None)
+                           geometry=gpd.points_from_xy(df["x"], df["y"]), crs="EPSG:3857")
+    gdf["who"] = gdf["person"]  # the splitter rewrites the id column with segment ids
     tc = mpd.TrajectoryCollection(gdf, "person", t="t")
     tc = mpd.ObservationGapSplitter(tc).split(gap=timedelta(seconds=LT))
     tc = mpd.MinDistanceGeneralizer(tc).generalize(tolerance=LL)
     links = set()
     for traj in tc.trajectories:
-        person = traj.df["person"].iloc[0]
+        person = traj.df["who"].iloc[0]
         ts = traj.df.index.to_numpy().astype("datetime64[us]").astype(np.int64)
         links.update((person, int(ts[i]), int(ts[i + 1])) for i in range(len(ts) - 1))
     return links

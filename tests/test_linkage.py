@@ -422,6 +422,8 @@ def test_day_votes_streams_parquet_like_table(tmp_path: Path) -> None:
     assert e1.equals(e2) and c1.equals(c2)
     assert as_dict(e1) == ref_votes(rows, Grid(0.3), 5_000_000, 0.4)
     assert e1.schema == linkage.EDGE_SCHEMA and c1.schema == linkage.CELL_SCHEMA
+    both = linkage.days_votes([path, path], grid=Grid(0.3), lt=5, ll=0.4, workers=2)
+    assert all(e.equals(e1) and c.equals(c1) for e, c in both)
     with pytest.raises(InputError, match="not found"):
         linkage.day_votes(tmp_path / "nope.parquet", grid=Grid(0.3), lt=5, ll=0.4)
 
@@ -515,3 +517,18 @@ def test_linear_count_matches_sql_and_is_sane() -> None:
         mask |= 1 << b
     est = float(linkage.linear_count(mask - (1 << 64) if mask >= 1 << 63 else mask)[0])
     assert 8 <= est <= 13
+
+
+def test_day_votes_empty_unsorted_and_damaged_files(tmp_path: Path) -> None:
+    empty = tmp_path / "empty.parquet"
+    pq.write_table(table_of([]), empty)
+    e, c = linkage.day_votes(empty, grid=Grid(0.3), lt=5, ll=0.4)
+    assert e.num_rows == 0 and c.num_rows == 0 and e.schema == linkage.EDGE_SCHEMA
+    unsorted = tmp_path / "unsorted.parquet"
+    pq.write_table(table_of([("a", 5, 0.0, 0.0), ("a", 1, 1.0, 0.0)]), unsorted)
+    with pytest.raises(InputError, match="unsorted.parquet: sightings not sorted"):
+        linkage.day_votes(unsorted, grid=Grid(0.3), lt=5, ll=0.4)
+    damaged = tmp_path / "damaged.parquet"
+    damaged.write_bytes(b"PAR1 this is not parquet")
+    with pytest.raises(InputError, match="damaged.parquet: cannot read"):
+        linkage.day_votes(damaged, grid=Grid(0.3), lt=5, ll=0.4)

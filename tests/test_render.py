@@ -106,3 +106,16 @@ def test_render_cli_input_and_archive(tmp_path: Path) -> None:
     # the same figure from --input and from the archive: same diagram, same Fig. 8 bytes
     assert (tmp_path / "f" / "fig8_linkage_diagram.png").read_bytes() == (
         tmp_path / "g" / "fig8_linkage_diagram.png").read_bytes()
+
+
+def test_topology_hook_adds_figures_9_to_12(tmp_path: Path) -> None:
+    from treadmap.topology import analyse_diagram
+
+    ld = linkage.votes_of_table(_office(), grid=Grid(0.3), lt=5, ll=0.4, keep=0.6)
+    paths = render.render(ld, tmp_path, topology=analyse_diagram(ld))
+    names = [p.name for p in paths]
+    assert names[:3] == ["fig4a_occupancy_linear.png", "fig4b_occupancy_log.png",
+                         "fig8_linkage_diagram.png"]
+    extra = names[3:]
+    assert extra and all(p.exists() for p in paths)
+    assert any("fig09" in n or "fig9" in n for n in extra)

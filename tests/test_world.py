@@ -153,10 +153,16 @@ def test_two_epochs_chain_and_diff(world_client: world.WorldClient) -> None:
     assert far["removed"] == ["t1"] and far["appeared"] == ["t1"]
     with pytest.raises(NotFoundError):
         world_client.epoch_diff("e1", "e3")
-    # republishing the older epoch again does not fork the chain
+    # republishing the older epoch (even with new content) neither forks the chain nor makes
+    # it current again: the current epoch is the newest published
     publish(world_client, corridor_building(), "e1", "2026-01-01", "2026-01-27")
-    assert [(e["epoch"], e["next"]) for e in world_client.epochs()] == [("e1", "e2"),
-                                                                       ("e2", None)]
+    publish(world_client, corridor_building(table_at=0.5), "e1", "2026-01-01", "2026-01-27")
+    assert [(e["epoch"], e["next"], e["current"]) for e in world_client.epochs()] == [
+        ("e1", "e2", False), ("e2", None, True)]
+    assert world_client.epoch_elements("e1")["objects"][0]["x"] == pytest.approx(1.0)
+    # a late epoch published after a newer one is complete but not current
+    publish(world_client, corridor_building(), "e0", "2025-12-31", "2026-01-26")
+    assert world_client.current_epoch()["epoch"] == "e2"
 
 
 def test_where_am_i(world_client: world.WorldClient) -> None:
@@ -280,3 +286,16 @@ def test_name_cache_follows_a_new_epoch(world_client: world.WorldClient) -> None
         publish(other, moved)
     ans = world_client.can_reach("Kitchen", "B")
     assert ans.source == "D" and not ans.reachable
+
+
+def test_where_am_i_far_from_the_centroid(world_client: world.WorldClient) -> None:
+    from shapely.geometry import Polygon
+
+    ell = Polygon([(0, 0), (20, 0), (20, 2), (2, 2), (2, 20), (0, 20)])
+    topo = Topology([Region("L", ell, ell.area, "corridor"),
+                     Region("R", box(3, 3, 5, 5), 4.0, "room")])
+    publish(world_client, topo)
+    assert world_client.where_am_i(19.5, 1.0)["space"] == "L"
+    assert world_client.where_am_i(1.0, 19.5)["space"] == "L"
+    assert world_client.where_am_i(4.0, 4.0)["space"] == "R"
+    assert world_client.where_am_i(10.0, 10.0)["space"] is None  # in the bbox, not the L

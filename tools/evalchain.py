@@ -26,7 +26,7 @@ error in that cell and the run continues.
 Usage::
 
     .venv/bin/python tools/evalchain.py [--plans lab_ipa,office_a] [--jobs 2] [--seed 1]
-        [--json eval.json] [--markdown eval.md]
+        [--no-simulate] [--no-ours] [--no-map] [--json eval.json] [--markdown eval.md]
 """
 
 from __future__ import annotations
@@ -149,6 +149,7 @@ class Config:
     cache: Path = CACHE
     run_ours: bool = True
     run_map: bool = True
+    simulate: bool = True
     timeout_s: float = 3600.0
 
 
@@ -201,6 +202,8 @@ def sightings_file(plan: str, cfg: Config, report: Report) -> Path:
     out = cfg.cache / "sightings" / f"{plan}-s{cfg.seed}-{key[:16]}.parquet"
     if out.is_file():
         return out
+    if not cfg.simulate:
+        raise StageError("n/a: no cached simulated week (run without --no-simulate)")
     report(plan, "simulating")
     from treadmap.floorplan import load_plan, read_grey
     from treadmap.simulate import simulate, write_sightings
@@ -452,6 +455,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--days", type=int, default=5)
     ap.add_argument("--no-ours", action="store_true", help="skip ours·sightings")
     ap.add_argument("--no-map", action="store_true", help="skip ours·map")
+    ap.add_argument("--no-simulate", action="store_true",
+                    help="use only already cached simulated weeks (others: n/a)")
     ap.add_argument("--cache", type=Path, default=CACHE)
     ap.add_argument("--json", type=Path, help="also write all results as JSON")
     ap.add_argument("--markdown", type=Path, help="also write the tables as Markdown")
@@ -470,7 +475,8 @@ def main(argv: list[str] | None = None) -> int:
                           f"{', '.join(available)}[/]")
             return 2
     cfg = Config(seed=args.seed, people=args.people, hours=args.hours, days=args.days,
-                 cache=args.cache, run_ours=not args.no_ours, run_map=not args.no_map)
+                 cache=args.cache, run_ours=not args.no_ours, run_map=not args.no_map,
+                 simulate=not args.no_simulate)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"),

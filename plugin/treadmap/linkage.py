@@ -764,7 +764,9 @@ def _np(col: Any, dtype: type, fill: float | None = None) -> npt.NDArray[Any]:
 
 
 def _connect() -> duckdb.DuckDBPyConnection:
-    return duckdb.connect()
+    con = duckdb.connect()
+    con.execute("SET TimeZone = 'UTC'")  # naive timestamps are UTC, as in the archive
+    return con
 
 
 def _stream(con: duckdb.DuckDBPyConnection, query: str, params: dict[str, Any],
@@ -824,6 +826,8 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
                 acc.feed(batch)
     except duckdb.Error as exc:
         raise InputError(f"{path}: cannot read archive day file: {exc}") from None
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
     finally:
         con.close()
     return acc.tables()

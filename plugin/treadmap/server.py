@@ -287,7 +287,8 @@ def probe(uri: str, *, auth: tuple[str, str] | None = None, timeout: float = 5.0
 
 
 def _auth(settings: Settings) -> tuple[str, str] | None:
-    return (settings.neo4j.user, settings.neo4j.password) if settings.neo4j.auth else None
+    """Credentials of the managed server: the launcher sets the password of user ``neo4j``."""
+    return ("neo4j", settings.neo4j.password) if settings.neo4j.auth else None
 
 
 def status(settings: Settings, *, check: bool = True) -> ServerInfo | None:
@@ -324,11 +325,12 @@ def check_bind(settings: Settings) -> None:
     n = settings.neo4j
     if not _is_loopback(n.bind) and not n.auth:
         raise ConfigError(
-            f"[neo4j] bind = {n.bind!r} is not a loopback address: refusing to expose an "
-            "unauthenticated Neo4j; set [neo4j] auth = true and a password, or bind 127.0.0.1"
+            f"neo4j.bind = {n.bind!r} is not a loopback address: refusing to expose an "
+            "unauthenticated Neo4j; set neo4j.auth = true (TREADMAP_NEO4J_AUTH) and a password "
+            "(TREADMAP_NEO4J_PASSWORD), or bind 127.0.0.1"
         )
     if n.auth and len(n.password) < 8:
-        raise ConfigError("[neo4j] auth = true needs a password of at least 8 characters "
+        raise ConfigError("neo4j.auth = true needs a password of at least 8 characters "
                           "(TREADMAP_NEO4J_PASSWORD)")
 
 

@@ -502,27 +502,27 @@ class WorldClient:
 
     def _read(self, name: str, **params: Any) -> list[dict[str, Any]]:
         from neo4j import RoutingControl
-        from neo4j.exceptions import Neo4jError, ServiceUnavailable, SessionExpired
+        from neo4j.exceptions import DriverError, Neo4jError
 
         try:
             records, _, _ = self._driver.execute_query(
                 resources.cypher(name), params, database_=self.database,
                 routing_=RoutingControl.READ,
             )
-        except (ServiceUnavailable, SessionExpired, OSError) as exc:
-            raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
+        except (DriverError, OSError) as exc:
+            raise GraphError(f"Neo4j at {self.uri} is unreachable or failed: {exc}") from None
         except Neo4jError as exc:
             raise GraphError(f"query {name} failed: {exc.message or exc}") from None
         return [r.data() for r in records]
 
     def _write(self, session: Any, name: str, **params: Any) -> list[dict[str, Any]]:
-        from neo4j.exceptions import Neo4jError, ServiceUnavailable, SessionExpired
+        from neo4j.exceptions import DriverError, Neo4jError
 
         text = resources.cypher(name)
         try:
             return list(session.execute_write(lambda tx: [r.data() for r in tx.run(text, params)]))
-        except (ServiceUnavailable, SessionExpired, OSError) as exc:
-            raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
+        except (DriverError, OSError) as exc:
+            raise GraphError(f"Neo4j at {self.uri} is unreachable or failed: {exc}") from None
         except Neo4jError as exc:
             raise GraphError(f"query {name} failed: {exc.message or exc}") from None
 
@@ -536,7 +536,7 @@ class WorldClient:
 
     def apply_schema(self) -> None:
         """Apply ``schemas/neo4j.cypher`` (idempotent: every statement is IF NOT EXISTS)."""
-        from neo4j.exceptions import Neo4jError, ServiceUnavailable
+        from neo4j.exceptions import DriverError, Neo4jError
 
         if self._schema_done:
             return
@@ -550,8 +550,8 @@ class WorldClient:
                     if body:
                         session.run(body.rstrip(";")).consume()
                 session.run("CALL db.awaitIndexes(300)").consume()
-        except (ServiceUnavailable, OSError) as exc:
-            raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
+        except (DriverError, OSError) as exc:
+            raise GraphError(f"Neo4j at {self.uri} is unreachable or failed: {exc}") from None
         except Neo4jError as exc:
             raise GraphError(
                 f"applying schemas/neo4j.cypher failed: {exc.message or exc}"
@@ -602,6 +602,10 @@ class WorldClient:
         content = epoch_content(topology)
         version = content_version(content, info)
         counts = {k: len(v) for k, v in content.items()}
+        max_radius = max(
+            (math.hypot(max(r["cx"] - r["minX"], r["maxX"] - r["cx"]),
+                        max(r["cy"] - r["minY"], r["maxY"] - r["cy"]))
+             for r in content["spaces"]), default=0.0)
         self.apply_schema()
         base = {"epoch": info.epoch, "version": version, "validFrom": info.valid_from,
                 "validTo": info.valid_to}
@@ -633,6 +637,7 @@ class WorldClient:
                         job.result()
             self._write(
                 session, "publish_epoch_commit", **base, counts=counts,
+                maxRadiusM=_r(max_radius),
                 digest=version, publishedAt=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             )
             while self._write(session, "publish_epoch_cleanup", epoch=info.epoch,
@@ -854,7 +859,7 @@ class WorldClient:
         Write clauses are rejected before sending; the query runs in a READ transaction and
         must plan as a read-only query (``EXPLAIN`` query type ``r``).
         """
-        from neo4j.exceptions import Neo4jError, ServiceUnavailable
+        from neo4j.exceptions import DriverError, Neo4jError
 
         check_read_only(query)
         try:
@@ -875,8 +880,8 @@ class WorldClient:
                     return keys, rows
 
                 return session.execute_read(work)
-        except (ServiceUnavailable, OSError) as exc:
-            raise GraphError(f"Neo4j at {self.uri} is unreachable: {exc}") from None
+        except (DriverError, OSError) as exc:
+            raise GraphError(f"Neo4j at {self.uri} is unreachable or failed: {exc}") from None
         except Neo4jError as exc:
             raise GraphError(f"query failed: {exc.message or exc}") from None
 
@@ -920,7 +925,7 @@ def connect(settings: Settings) -> WorldClient:
             f"no Neo4j server: none configured (TREADMAP_NEO4J_URI) and the managed one of "
             f"{settings.state} is not running — start it with `treadmap neo4j start`"
         )
-    auth = (n.user, n.password) if info.auth else None
+    auth = ("neo4j", n.password) if info.auth else None  # the launcher's user
     client = WorldClient(info.uri, auth=auth, database=n.database)
     if not client.ping():
         client.close()
