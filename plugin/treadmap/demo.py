@@ -159,7 +159,7 @@ def run_demo(
         console.print(f"simulating {people} people × {hours:g} h × {days} day(s) …")
         table = simulate.simulate(
             building.furnished,
-            truth=building.truth,
+            truth=truth_png(building),
             people=people,
             hours=hours,
             days=days,

@@ -193,8 +193,8 @@ def tune(
                   highlight=False)
     curve = _sweep(table, values, grid=grid, lt=lt_v, max_speed=max_speed)
     settle = settle_ll(curve, tol=tol)
-    t = Table("LL (m)", "max link vote", title=f"max link vote vs LL (cell {grid.cell:g} m, "
-                                                f"LT {lt_v:g} s)")
+    t = Table("LL (m)", "max link vote", title="Figure 6 sweep",
+              caption=f"cell {grid.cell:g} m, LT {lt_v:g} s")
     for v, m in curve:
         t.add_row(f"{v:g}", str(m), style="bold red" if v == settle else None)
     console.print(t)
