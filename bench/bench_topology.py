@@ -56,8 +56,18 @@ def diagram(free_cells: np.ndarray, seed: int = 0) -> LinkageDiagram:
     ix = np.concatenate([ei, ni]).astype(np.int32)
     iy = np.concatenate([ej, nj]).astype(np.int32)
     d = np.concatenate([np.zeros(len(ei)), np.ones(len(ni))]).astype(np.uint8)
-    votes = rng.poisson(30, len(ix)).astype(np.int64) + 1
-    persons = np.minimum(votes, rng.integers(1, 20, len(ix))).astype(np.int64)
+    # walked space: every edge well voted; plus weak echoes (outlier links) scattered around
+    votes = (20 + rng.poisson(30, len(ix))).astype(np.int64)
+    persons = np.minimum(votes, rng.integers(2, 20, len(ix))).astype(np.int64)
+    k = len(ix) // 2
+    ix = np.concatenate([ix, rng.integers(0, nx_ - 1, k).astype(np.int32)])
+    iy = np.concatenate([iy, rng.integers(0, ny - 1, k).astype(np.int32)])
+    d = np.concatenate([d, rng.integers(0, 2, k).astype(np.uint8)])
+    votes = np.concatenate([votes, rng.integers(1, 4, k).astype(np.int64)])
+    persons = np.concatenate([persons, np.ones(k, np.int64)])
+    key = (iy.astype(np.int64) * nx_ + ix) * 2 + d
+    _, first = np.unique(key, return_index=True)
+    ix, iy, d, votes, persons = ix[first], iy[first], d[first], votes[first], persons[first]
     cut = threshold_cut(votes, 0.6)
     cj, ci = np.nonzero(free_cells)
     return LinkageDiagram(grid=Grid(CELL), ix=ix, iy=iy, dir=d, votes=votes, persons=persons,

@@ -1,11 +1,14 @@
 """Benchmark of the vote stage (issue 2, "Speed"): ``make bench`` or ``bench/bench_votes.py``.
 
-Generates office-like sightings deterministically (people dwelling at desks with small jitter,
-walking between rooms at 1–1.4 m/s, 1 Hz, with dead-spot gaps) to 10 M and 50 M rows, written as
-day-partitioned Parquet sorted by (person, t) exactly like the archive, cached under
+Generates office-like sightings deterministically (200 people a day dwelling at desks and in
+rooms with fidgeting drift and 3 cm noise, walking between rooms through 1 m doors and a corridor
+at 1–1.4 m/s, 1 Hz, with random dropouts and dead spots) to 10 M and 50 M rows, written as
+day-partitioned Parquet sorted by (person, t) with zstd like the archive, cached under
 ``/tmp/treadmap-bench/``. Then, each size in its own subprocess (so ``ru_maxrss`` is that run's
-peak), times :func:`treadmap.linkage.day_votes` over every day file — DuckDB record batches
-streamed into the fused kernel — and prints sightings/s and peak RSS.
+peak), times :func:`treadmap.linkage.days_votes` over every day file (two days in flight, each
+a DuckDB record-batch stream into the fused kernel) and prints sightings/s, CPU seconds and
+peak RSS. The machine is shared, so the CPU-time figure is printed too: wall time under load
+says little.
 
 On 1 M rows it also times the implementations a researcher would write — a pandas groupby loop
 with the anchor rule, the consecutive-pair LAG shortcut, and a movingpandas pipeline
@@ -212,7 +215,7 @@ def _cpu() -> float:
 
 
 def run_votes(root: Path) -> dict[str, float]:
-    """Time day_votes over every day file under *root*; returns figures as a dict."""
+    """Time days_votes over every day file under *root*; returns figures as a dict."""
     from treadmap import linkage
     from treadmap.model import Grid
 

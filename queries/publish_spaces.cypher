@@ -2,7 +2,8 @@
 // Parameters: $epoch, $version, $prefix ("<epoch>#<version>"), $validFrom, $validTo, and $rows,
 //   lists [id, kind, label, areaM2, confidence, polygon (WKT), cx, cy (centroid),
 //   minX, minY, maxX, maxY, stats (JSON)] (lists, not maps: half the bytes on the wire).
-// Idempotent (MERGE by key = $prefix + ':' + id). Labels: :Space plus :Room or :Corridor.
+// Nodes MERGE by key = $prefix + ':' + id; their relationships are CREATEd, as the version is
+// written fresh (publish_epoch_purge removes what an interrupted write left of it first). Labels: :Space plus :Room or :Corridor.
 MATCH (e:Epoch {id: $epoch})
 UNWIND $rows AS row
 MERGE (s:Space {key: $prefix + ':' + row[0]})
@@ -12,6 +13,5 @@ SET s.id = row[0], s.epoch = $epoch, s.version = $version, s.kind = row[1], s.la
     s.minX = row[8], s.minY = row[9], s.maxX = row[10], s.maxY = row[11], s.stats = row[12]
 FOREACH (_ IN CASE WHEN row[1] = 'room' THEN [1] ELSE [] END | SET s:Room)
 FOREACH (_ IN CASE WHEN row[1] = 'corridor' THEN [1] ELSE [] END | SET s:Corridor)
-MERGE (s)-[r:IN_EPOCH]->(e)
-SET r.validFrom = $validFrom, r.validTo = $validTo
+CREATE (s)-[:IN_EPOCH {validFrom: $validFrom, validTo: $validTo}]->(e)
 RETURN count(s) AS written

@@ -313,10 +313,17 @@ def test_persons_count_distinct_and_pmask_bits() -> None:
 
 
 def test_duplicates_keep_first_in_file_order() -> None:
-    rows = [("a", 0, 0.1, 0.1), ("a", 1_000_000, 2.0, 0.1), ("a", 1_000_000, 0.2, 0.1)]
+    rows = [("a", 0, 0.1, 0.1), ("a", 1_000_000, 2.0, 0.1), ("a", 1_000_000, 0.2, 0.1),
+            ("a", 1_000_000, 0.9, 0.1)]
     links, prepared = linkage.links_of_table(table_of(rows), grid=Grid(0.3), lt=5, ll=0.4)
-    assert prepared.column("x").to_pylist() == [0.1, 2.0]
-    assert links.shape[0] == 1
+    assert prepared.column("x").to_pylist() == [0.1, 2.0, 0.2, 0.9]  # ties in file order
+    assert links.tolist() == [[0, 0, 1_000_000]]  # only to the first sighting at t = 1 s
+    _, cells, acc = kernel_votes(rows, Grid(0.3), 5, 0.4)
+    assert acc.stats.duplicates == 2 and acc.stats.sightings == 2
+    assert cells.column("ix").to_pylist() == [0, 6]
+    # also when the duplicate starts the next batch
+    _, _, acc = kernel_votes(rows, Grid(0.3), 5, 0.4, batch=2)
+    assert acc.stats.duplicates == 2 and acc.stats.links == 1
 
 
 def test_epoch_seconds_and_unsorted_input() -> None:

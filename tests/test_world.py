@@ -155,7 +155,10 @@ def test_two_epochs_chain_and_diff(world_client: world.WorldClient) -> None:
         world_client.epoch_diff("e1", "e3")
     # republishing the older epoch (even with new content) neither forks the chain nor makes
     # it current again: the current epoch is the newest published
-    publish(world_client, corridor_building(), "e1", "2026-01-01", "2026-01-27")
+    before = world_client.dump()
+    assert not publish(world_client, corridor_building(), "e1", "2026-01-01",
+                       "2026-01-27").changed
+    assert world_client.dump() == before
     publish(world_client, corridor_building(table_at=0.5), "e1", "2026-01-01", "2026-01-27")
     assert [(e["epoch"], e["next"], e["current"]) for e in world_client.epochs()] == [
         ("e1", "e2", False), ("e2", None, True)]

@@ -88,6 +88,9 @@ def test_operator_commands(cli) -> None:  # type: ignore[no-untyped-def]
     listed = json.loads(cli("decisions", "--json"))
     assert [d["kind"] for d in listed] == ["label", "door_reject", "split"]
     assert len(json.loads(cli("decisions", "--all", "--json"))) == 4
+    assert "re-published" in cli("decisions", "--withdraw", "2")  # the door reject
+    reach = json.loads(cli("ask", "reach", "A/1", "Room 12", "--json"))  # Kitchen was split
+    assert reach["path"] == ["A/1", "A/2", "B", "C"] and reach["doorways"] == ["A/cut", "d1", "d2"]
     cli("door", "confirm", "d1")
     res = cli("door", "confirm", "d9", ok=False)
     assert isinstance(res.exception, NotFoundError)

@@ -42,11 +42,17 @@ the union of the persons, and with ``Z`` zero bits the number of distinct person
 estimate is good for a handful of persons (the privacy threshold use) and saturates at about 266;
 the epoch count is clamped to the exact bounds [largest daily count, sum of daily counts].
 
+``hash`` is DuckDB's; should a DuckDB upgrade ever change it, days computed before and after
+would give a person two bits, which can only raise the estimate, never above the exact upper
+bound.
+
 Speed
 -----
-The whole per-sighting pass (person change, speed filter, anchor rule, traversal, hashed vote
-counting, occupancy) is one numba kernel fed by DuckDB record batches, so a day file is streamed
-and never held whole in memory.
+The whole per-sighting pass (order check, person change, anchor rule, traversal, hashed vote
+counting, occupancy) is one numba kernel fed by DuckDB record batches (64 Ki rows), so a day file
+is streamed and never held whole in memory. Measured on this 2-core machine (``make bench``):
+about 10 M sightings per CPU-second end to end from zstd Parquet, DuckDB's decoding being most of
+it; :func:`days_votes` runs two days side by side to use both cores.
 """
 
 from __future__ import annotations
@@ -365,7 +371,8 @@ def person_bit(person: str) -> int:
 #          6/7 anchor cell, 8/9 prev cell
 # carry_f: 0 anchor x, 1 anchor y, 2 prev x, 3 prev y, 4 anchor u, 5 anchor v, 6 prev u, 7 prev v
 # stats:   0 sightings, 1 links, 2 segments, 3 (1 + row of a cell out of range), 4 edge votes,
-#          5 persons, 6 (1 + row of the first order violation in the last batch, 0 if sorted)
+#          5 persons, 6 (1 + row of the first order violation in the last batch, 0 if sorted),
+#          7 duplicates of (person, t) skipped
 
 
 @numba.njit(cache=True, nogil=True)
@@ -430,7 +437,10 @@ def _kernel(
         if new_person and (meta[1] + 2) * 2 > seen.shape[0]:
             stop = i
             break
-        if not new_person and ti < rawt:
+        if not new_person and ti <= rawt:
+            if ti == rawt:  # a duplicate of (person, t): the first (in file order) is kept
+                stats[7] += 1
+                continue
             stats[6] = i + 1
             stop = i
             break
@@ -609,6 +619,7 @@ class LinkStats:
     segments: int
     edge_votes: int
     persons: int
+    duplicates: int
 
 
 def _lt_us(lt: float) -> int:
@@ -659,7 +670,7 @@ class VoteAccumulator:
         self._ci = np.zeros(10, np.int64)
         self._ci[1] = -1
         self._cf = np.zeros(8, np.float64)
-        self._stats = np.zeros(7, np.int64)
+        self._stats = np.zeros(8, np.int64)
         self._links = np.zeros((record_links, 3), np.int64)
         self._nlinks = 0
 
@@ -704,7 +715,7 @@ class VoteAccumulator:
     def stats(self) -> LinkStats:
         """Counters so far."""
         s = self._stats
-        return LinkStats(int(s[0]), int(s[1]), int(s[2]), int(s[4]), int(s[5]))
+        return LinkStats(int(s[0]), int(s[1]), int(s[2]), int(s[4]), int(s[5]), int(s[7]))
 
     @property
     def links(self) -> npt.NDArray[np.int64]:
@@ -872,8 +883,10 @@ def _t_us_column(table: pa.Table) -> pa.Array:
 def prepare_sightings(table: pa.Table) -> pa.Table:
     """Order an in-memory sightings table for the kernel (``jobs/linkage_input.sql``).
 
-    Rows are sorted by (person, t); of several rows with the same (person, t) the first in the
-    table's order is kept. ``t`` may be a timestamp or epoch seconds (rounded to microseconds).
+    Rows are sorted by (person, t), ties in the table's order, so that of several rows with the
+    same (person, t) the kernel keeps the first and skips the others (counted in
+    :attr:`LinkStats.duplicates`). ``t`` may be a timestamp or epoch seconds (rounded to
+    microseconds).
     """
     missing = [c for c in ("person", "t", "x", "y") if c not in table.column_names]
     if missing:

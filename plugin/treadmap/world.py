@@ -610,14 +610,19 @@ class WorldClient:
         base = {"epoch": info.epoch, "version": version, "validFrom": info.valid_from,
                 "validTo": info.valid_to}
         with self.session() as session:
-            state = self._write(session, "publish_epoch_get", epoch=info.epoch)
+            state = self._write(session, "publish_epoch_get", epoch=info.epoch,
+                                validTo=info.valid_to)
             if state and state[0]["version"] == version and state[0]["complete"] \
-                    and state[0]["current"]:
+                    and (state[0]["current"] or not state[0]["newest"]):
+                # the same content is live already (and would not become current): no-op
                 return PublishResult(info.epoch, version, False, counts,
                                      time.perf_counter() - t0)
             already = bool(state and state[0]["version"] == version and state[0]["complete"])
             if not already:
                 self._write(session, "publish_epoch_stage", **base)
+                while self._write(session, "publish_epoch_purge", epoch=info.epoch,
+                                  version=version, limit=5000)[0]["deleted"]:
+                    pass
                 rows = wire_rows(content)
                 prefix = f"{info.epoch}#{version}"
 

@@ -209,7 +209,7 @@ def tune(
 
 
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:
-    """The current epoch of the archive: daily vote tables (computed where missing), summed."""
+    """The current epoch of the archive: daily votes of each day in the window, summed."""
     import tempfile
 
     import pyarrow.parquet as pq
@@ -223,29 +223,28 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
     if not window:
         raise InputError(f"no archived sightings under {settings.state}; run `treadmap ingest` "
                          "first, or pass --input FILE")
-    tmp = Path(tempfile.mkdtemp(prefix="treadmap-render-"))
     edge_files: list[Path] = []
     cell_files: list[Path] = []
     day_files: list[Path] = []
-    with _progress() as bar:
+    with tempfile.TemporaryDirectory(prefix="treadmap-render-") as tmpname, _progress() as bar:
+        tmp = Path(tmpname)
         task = bar.add_task("daily votes", total=len(window))
         for day in window:
             vdir = pipeline.votes_dir(settings.state, day)
             src = ingest.day_file(settings.state, day)
-            if src.is_file():
+            if src.is_file():  # recomputed with the current settings (fast, always consistent)
                 day_files.append(src)
-            if (vdir / "meta.json").is_file() and (vdir / "edges.parquet").is_file():
-                edge_files.append(vdir / "edges.parquet")
-                cell_files.append(vdir / "cells.parquet")
-            elif src.is_file():
                 e, c = day_votes(src, grid=lk.grid, lt=lk.lt, ll=lk.ll)
                 pq.write_table(e, tmp / f"{day}-edges.parquet")
                 pq.write_table(c, tmp / f"{day}-cells.parquet")
                 edge_files.append(tmp / f"{day}-edges.parquet")
                 cell_files.append(tmp / f"{day}-cells.parquet")
+            elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
+                edge_files.append(vdir / "edges.parquet")
+                cell_files.append(vdir / "cells.parquet")
             bar.advance(task)
-    ld = epoch_diagram(edge_files, cell_files, grid=lk.grid, keep=lk.keep,
-                       min_persons=settings.privacy.min_persons)
+        ld = epoch_diagram(edge_files, cell_files, grid=lk.grid, keep=lk.keep,
+                           min_persons=settings.privacy.min_persons)
     return ld, day_files, f"{window[0]}..{window[-1]}"
 
 

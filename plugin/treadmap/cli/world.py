@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from treadmap.errors import InputError
+from treadmap.errors import GraphError, InputError
 
 console = Console()
 
@@ -430,8 +430,14 @@ def decisions_cmd(
         ok = operators.withdraw(settings, withdraw)
         if not ok:
             raise InputError(f"no active decision #{withdraw}")
-        console.print(f"withdrew decision #{withdraw} (applies from the next refresh)",
-                      highlight=False)
+        try:
+            epoch, _ = operators.reapply_to_current(settings)
+        except GraphError as exc:
+            console.print(f"withdrew decision #{withdraw}; the graph was not updated ({exc}); "
+                          "it applies from the next refresh", highlight=False)
+        else:
+            console.print(f"withdrew decision #{withdraw}; re-published epoch {epoch}",
+                          highlight=False)
         return
     ds = operators.load_decisions(settings, include_inactive=all_)
     if as_json:

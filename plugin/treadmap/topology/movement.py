@@ -259,6 +259,7 @@ def gap_doors(
 def pair_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
     min_dwell_share: float = 0.5, door_offset: float | None = 0.75, max_side_frac: float = 0.5,
+    reach: float = 15.0,
 ) -> list[CriticalPoint]:
     """Doorways of rooms with two openings (or lanes looping through one door twice).
 
@@ -296,17 +297,27 @@ def pair_doors(
     for e1 in edges:
         if e1 in bridges:
             continue
-        rest = simple.copy()
-        rest.remove_edge(*e1)
-        for u, v in nx.bridges(rest):
+        # a room is small: look for the partner opening within *reach* metres of lanes only;
+        # the cut-off side must not touch the edge of that neighbourhood
+        near = nx.multi_source_dijkstra_path_length(simple, set(e1), cutoff=reach,
+                                                    weight="length")
+        local = simple.subgraph(near).copy()
+        edge_of_local = {n for n in local if simple.degree(n) > local.degree(n)}
+        local.remove_edge(*e1)
+        for u, v in nx.bridges(local):
             e2 = (min(u, v), max(u, v))
             if e2 in bridges or e2 <= e1:
                 continue
-            rest.remove_edge(*e2)
-            comp = nx.node_connected_component(rest, e1[0])
-            rest.add_edge(*e2, **simple.edges[e2])
-            other = set(simple.nodes) - comp
-            side_nodes = comp if len(comp) <= len(other) else other
+            local.remove_edge(*e2)
+            comp = nx.node_connected_component(local, e1[0])
+            local.add_edge(*e2, **simple.edges[e2])
+            other = set(local.nodes) - comp
+            if comp & edge_of_local and other & edge_of_local:
+                continue  # both sides reach beyond the neighbourhood: not a cut of the building
+            side_nodes = other if comp & edge_of_local else comp
+            if not (side_nodes & edge_of_local) and (other & edge_of_local or
+                                                     len(side_nodes) <= len(other)):
+                pass
             side = _Side()
             for a, b, d in simple.subgraph(side_nodes).edges(data=True):
                 side.add(d["side"])
