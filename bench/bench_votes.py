@@ -3,7 +3,7 @@
 Generates office-like sightings deterministically (200 people a day dwelling at desks and in
 rooms with fidgeting drift and 3 cm noise, walking between rooms through 1 m doors and a corridor
 at 1–1.4 m/s, 1 Hz, with random dropouts and dead spots) to 10 M and 50 M rows, written as
-day-partitioned Parquet sorted by (person, t) with zstd like the archive, cached under
+day-partitioned Parquet sorted by (person, t) with the archive's compression, cached under
 ``/tmp/treadmap-bench/``. Then, each size in its own subprocess (so ``ru_maxrss`` is that run's
 peak), times :func:`treadmap.linkage.days_votes` over every day file (two days in flight, each
 a DuckDB record-batch stream into the fused kernel) and prints sightings/s, CPU seconds and
@@ -36,6 +36,8 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from treadmap.ingest import ARCHIVE_COMPRESSION, ARCHIVE_ROW_GROUP
 
 CACHE = Path(os.environ.get("TREADMAP_BENCH_CACHE", "/tmp/treadmap-bench"))
 SIZES = (10_000_000, 50_000_000)
@@ -156,7 +158,8 @@ def _person_day(seed: int, start_s: float, end_s: float, out_t: npt.NDArray[np.f
 def generate(rows: int, root: Path) -> list[Path]:
     """Write *rows* office-like sightings as ``root/day=YYYY-MM-DD/sightings.parquet``."""
     marker = root / "complete.json"
-    if marker.exists() and json.loads(marker.read_text()).get("version") == GENERATOR_VERSION:
+    done = json.loads(marker.read_text()) if marker.exists() else {}
+    if (done.get("version"), done.get("compression")) == (GENERATOR_VERSION, ARCHIVE_COMPRESSION):
         return sorted(root.glob("day=*/sightings.parquet"))
     root.mkdir(parents=True, exist_ok=True)
     day0 = np.datetime64("2026-01-05T00:00:00", "us")
@@ -197,10 +200,12 @@ def generate(rows: int, root: Path) -> list[Path]:
         })
         out = root / f"day={date}" / "sightings.parquet"
         out.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(table, out, row_group_size=1 << 20, compression="zstd")
+        pq.write_table(table, out, row_group_size=ARCHIVE_ROW_GROUP,
+                       compression=ARCHIVE_COMPRESSION)
         files.append(out)
         day += 1
-    marker.write_text(json.dumps({"version": GENERATOR_VERSION, "rows": total}))
+    marker.write_text(json.dumps({"version": GENERATOR_VERSION, "rows": total,
+                                  "compression": ARCHIVE_COMPRESSION}))
     return files
 
 
@@ -359,7 +364,7 @@ def baselines(files: list[Path], rows: int = 1_000_000) -> None:
     exact = _exact_links(df)
     ours_mem = time.perf_counter() - t0
     print(f"  {rows:,} rows: ours from Parquet (day_votes) {ours:.3f} s = "
-          f"{rows / ours / 1e6:.1f} M rows/s; in memory with SQL sort + dedup (links_of_table) "
+          f"{rows / ours / 1e6:.1f} M rows/s; in memory (SQL sort, then kernel) "
           f"{ours_mem:.3f} s", flush=True)
     t0 = time.perf_counter()
     _, links = pandas_researcher(df)

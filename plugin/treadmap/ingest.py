@@ -63,6 +63,11 @@ QUARANTINE_SCHEMA = pa.schema(
     ]
 )
 
+#: Compression of archive day files: LZ4 decodes ~17 % cheaper than zstd in the nightly scan,
+#: which is dominated by Parquet decoding (see ``bench/bench_votes.py``).
+ARCHIVE_COMPRESSION = "lz4"
+ARCHIVE_ROW_GROUP = 1 << 20
+
 _FIELDS = ("person", "t", "x", "y", "z", "floor")
 _REQUIRED = ("person", "t", "x", "y")
 _SUFFIX_FORMATS = {
@@ -143,11 +148,13 @@ def _connect() -> duckdb.DuckDBPyConnection:
     return con
 
 
-def _write_atomic_parquet(table: pa.Table, path: Path) -> None:
+def _write_atomic_parquet(
+    table: pa.Table, path: Path, *, compression: str = "zstd", row_group_size: int | None = None
+) -> None:
     """Write *table* to *path* via a temporary file and an atomic rename (crash safe)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp, compression="zstd")
+    pq.write_table(table, tmp, compression=compression, row_group_size=row_group_size)
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
@@ -589,7 +596,10 @@ def _merge_into_archive(
         merged = con.sql(resources.sql("ingest_merge_day")).to_arrow_table()
         con.unregister("old_day")
         con.unregister("new_day")
-        _write_atomic_parquet(merged.cast(ARCHIVE_SCHEMA), target)
+        _write_atomic_parquet(
+            merged.cast(ARCHIVE_SCHEMA), target,
+            compression=ARCHIVE_COMPRESSION, row_group_size=ARCHIVE_ROW_GROUP,
+        )
         touched.append(day)
     gone = pa.concat_tables(refused) if refused else new.slice(0, 0)
     return touched, gone

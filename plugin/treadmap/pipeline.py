@@ -13,9 +13,12 @@ import datetime as dt
 import json
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import pyarrow.compute as pc
 
 from treadmap import ingest, state
 from treadmap.config import Settings
@@ -92,55 +95,66 @@ def vote_days(settings: Settings) -> list[str]:
     )
 
 
-def compute_daily_votes(
-    settings: Settings, *, progress: Progress | None = None
-) -> tuple[list[str], int, list[str]]:
-    """(Re)compute the vote tables of every archive day that needs it.
-
-    Returns the days processed, the sightings they held and the problems met (a corrupt day
-    file is reported and skipped; the other days are still processed).
-    """
+def _votes_of_day(settings: Settings, day: str) -> tuple[Any, Any, dict[str, int]] | str:
+    """Vote tables of one archive day, or a problem message when its file is unreadable."""
     from treadmap import linkage
 
     lk = settings.linkage
+    source = ingest.day_file(settings.state, day)
+    try:
+        fp = _fingerprint(source)
+        edges, cells = linkage.day_votes(
+            source, grid=lk.grid, lt=lk.lt, ll=lk.ll, max_speed=None, single_thread=True
+        )
+    except (InputError, ArchiveError, OSError) as exc:
+        return f"{source}: skipped: {exc}"
+    except Exception as exc:  # a damaged Parquet file surfaces as a library error
+        if type(exc).__module__.split(".")[0] in ("pyarrow", "duckdb", "_duckdb"):
+            return f"{source}: unreadable day file, skipped: {exc}"
+        raise
+    return edges, cells, fp
+
+
+def compute_daily_votes(
+    settings: Settings, *, progress: Progress | None = None, workers: int = 2
+) -> tuple[list[str], int, list[str]]:
+    """(Re)compute the vote tables of every archive day that needs it.
+
+    Days are independent, so *workers* of them are scanned at a time (the compiled kernel
+    releases the GIL; one single-threaded DuckDB scan per day keeps each core busy).
+    Returns the days processed, the sightings they held and the problems met (a corrupt day
+    file is reported and skipped; the other days are still processed).
+    """
     todo = [d for d in ingest.archived_days(settings.state) if not _votes_current(settings, d)]
     done: list[str] = []
     problems: list[str] = []
     sightings = 0
-    for k, day in enumerate(todo):
-        if progress:
-            progress("daily votes", k, len(todo))
-        source = ingest.day_file(settings.state, day)
-        fp = _fingerprint(source)
-        try:
-            edges, cells = linkage.day_votes(
-                source, grid=lk.grid, lt=lk.lt, ll=lk.ll, max_speed=None
-            )
-        except (InputError, ArchiveError, OSError) as exc:
-            problems.append(f"{source}: skipped: {exc}")
-            continue
-        except Exception as exc:  # a damaged Parquet file surfaces as a library error
-            if type(exc).__module__.split(".")[0] in ("pyarrow", "duckdb", "_duckdb"):
-                problems.append(f"{source}: unreadable day file, skipped: {exc}")
+    with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="votes") as pool:
+        results = pool.map(lambda d: _votes_of_day(settings, d), todo)
+        for k, (day, res) in enumerate(zip(todo, results, strict=True)):
+            if progress:
+                progress("daily votes", k, len(todo))
+            if isinstance(res, str):
+                problems.append(res)
                 continue
-            raise
-        out = votes_dir(settings.state, day)
-        out.mkdir(parents=True, exist_ok=True)
-        ingest._write_atomic_parquet(edges, out / "edges.parquet")
-        ingest._write_atomic_parquet(cells, out / "cells.parquet")
-        n = int(sum(cells["sightings"].to_pylist())) if cells.num_rows else 0
-        meta = {
-            "day": day,
-            "source": fp,
-            "params": _linkage_params(settings),
-            "sightings": n,
-            "edges": edges.num_rows,
-        }
-        tmp = out / ".meta.json.tmp"
-        tmp.write_text(json.dumps(meta, sort_keys=True))
-        os.replace(tmp, out / "meta.json")  # written last: marks the day complete
-        sightings += n
-        done.append(day)
+            edges, cells, fp = res
+            out = votes_dir(settings.state, day)
+            out.mkdir(parents=True, exist_ok=True)
+            ingest._write_atomic_parquet(edges, out / "edges.parquet")
+            ingest._write_atomic_parquet(cells, out / "cells.parquet")
+            n = int(pc.sum(cells["sightings"]).as_py() or 0) if cells.num_rows else 0
+            meta = {
+                "day": day,
+                "source": fp,
+                "params": _linkage_params(settings),
+                "sightings": n,
+                "edges": edges.num_rows,
+            }
+            tmp = out / ".meta.json.tmp"
+            tmp.write_text(json.dumps(meta, sort_keys=True))
+            os.replace(tmp, out / "meta.json")  # written last: marks the day complete
+            sightings += n
+            done.append(day)
     if progress:
         progress("daily votes", len(todo), len(todo))
     return done, sightings, problems

@@ -30,6 +30,7 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -230,26 +231,26 @@ class TreadmapPlugin:
     def stop(self, *, timeout: float = 30.0) -> None:
         """Stop the scheduler; a refresh in progress is terminated (SIGTERM) and left to the
         next run to redo (a refresh is safe to interrupt)."""
-        with self._lock:
+        with self._lock:  # take the handles; wait outside the lock (the job thread needs it)
             self._stop.set()
-            if self._scheduler is not None:
-                sched, self._scheduler = self._scheduler, None
-                job = self._job
-                if job is not None and job.poll() is None:
+            sched, self._scheduler = self._scheduler, None
+            child, self._child = self._child, None
+            poller, self._poller = self._poller, None
+        if sched is not None:
+            job = self._job
+            if job is not None and job.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
                     os.killpg(job.pid, signal.SIGTERM)
-                sched.shutdown(wait=True)
-            if self._child is not None:
-                child, self._child = self._child, None
-                if child.poll() is None:
-                    child.send_signal(signal.SIGTERM)
-                    try:
-                        child.wait(timeout=timeout)
-                    except subprocess.TimeoutExpired:
-                        child.kill()
-                        child.wait()
-            if self._poller is not None:
-                self._poller.join(timeout=timeout)
-                self._poller = None
+            sched.shutdown(wait=True)
+        if child is not None and child.poll() is None:
+            child.send_signal(signal.SIGTERM)
+            try:
+                child.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+        if poller is not None:
+            poller.join(timeout=timeout)
         self.deliver_new_events()
 
     # ---- the world model --------------------------------------------------------------------

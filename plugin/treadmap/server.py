@@ -39,6 +39,8 @@ from treadmap.errors import ConfigError, ServerError
 NEO4J_VERSION = "5.26.30"
 #: Fully qualified name of the launcher's main class.
 MAIN_CLASS = "treadmap.launcher.Launcher"
+#: JVM options of the launcher (``TREADMAP_NEO4J_JVM_OPTS`` adds more, e.g. another GC).
+JVM_OPTIONS: tuple[str, ...] = ("-XX:+UseSerialGC", "-Dfile.encoding=UTF-8")
 #: How long the one-time Maven build may take (seconds).
 BUILD_TIMEOUT_S = 1800.0
 
@@ -194,6 +196,15 @@ def build(
         return cache
     finally:
         lock.release()
+
+
+def _jvm_options() -> list[str]:
+    """:data:`JVM_OPTIONS` plus ``TREADMAP_NEO4J_JVM_OPTS`` (whose GC choice, if any, wins)."""
+    extra = os.environ.get("TREADMAP_NEO4J_JVM_OPTS", "").split()
+    own = [o for o in JVM_OPTIONS
+           if not (o.startswith("-XX:+Use") and o.endswith("GC")
+                   and any(e.startswith("-XX:+Use") and e.endswith("GC") for e in extra))]
+    return own + extra
 
 
 def java_binary() -> str:
@@ -378,8 +389,7 @@ def start(
         info_path = home / "launcher.json"
         info_path.unlink(missing_ok=True)
         cmd = [
-            java, f"-Xmx{settings.neo4j.heap}", "-XX:+UseSerialGC",
-            "-Dfile.encoding=UTF-8",
+            java, f"-Xmx{settings.neo4j.heap}", *_jvm_options(),
             "-cp", f"{cache / 'classes'}{os.pathsep}{cache / 'lib'}/*",
             MAIN_CLASS, "--home", str(home), "--bind", settings.neo4j.bind,
             "--port", str(settings.neo4j.port), "--pagecache", settings.neo4j.pagecache,

@@ -210,8 +210,8 @@ def free_space_estimate(
         cells = keep[lab]
     # walls: people walk through both cells (trusted links), and nobody crossed the edge between
     # them (Fig. 5); seated people do not link neighbouring seats, so seen-only cells never wall
-    any_e = layers.e_linked
-    any_n = layers.n_linked
+    any_e = layers.e_votes > 0
+    any_n = layers.n_votes > 0
     e_wall = np.zeros_like(e_tr)
     n_wall = np.zeros_like(n_tr)
     e_wall[:, :-1] = walked[:, :-1] & walked[:, 1:] & ~any_e[:, :-1]
