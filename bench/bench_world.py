@@ -4,11 +4,14 @@ Goals: publish an epoch of 1,000 spaces / 2,000 doorways / 10,000 waypoints in u
 ``can_reach`` median under 10 ms and p99 under 50 ms on it (warm server). The building is
 generated deterministically (a 40 × 25 grid of 4 m rooms, doorways between neighbours plus a
 second door on some walls, ten backbone waypoints per room). Runs its own managed Neo4j on a
-temporary state directory.
+temporary state directory; "warm" means after three publishes of the same size (the first,
+on a cold JVM and an empty database, is reported too). On this shared 2-core machine the
+figures depend strongly on what else runs: the load average is printed with them.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import tempfile
 import time
@@ -73,6 +76,7 @@ def main() -> None:
     topo = building()
     print(f"building: {len(topo.regions)} spaces, {len(topo.doorways)} doorways, "
           f"{len(topo.waypoints)} waypoints, {len(topo.paths)} paths", flush=True)
+    print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores)", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-world-") as tmp:
         settings = load_settings(None, env={}, state=Path(tmp))
         settings.neo4j.heap = "1g"
@@ -85,8 +89,9 @@ def main() -> None:
                 client.publish(topo, epoch="warm-0", valid_from="2025-12-30",
                                valid_to="2026-01-25")
                 cold = time.perf_counter() - t0
-                client.publish(topo, epoch="warm-1", valid_from="2025-12-31",
-                               valid_to="2026-01-26")
+                for k in (1, 2):  # let the JIT compile the write path
+                    client.publish(topo, epoch=f"warm-{k}", valid_from=f"2025-12-3{k - 1}",
+                                   valid_to=f"2026-01-2{k + 4}")
                 warm = []
                 for k in range(3):  # new epochs on a warm server
                     topo.regions[k].label = f"Entrance {k}"
@@ -135,6 +140,7 @@ def main() -> None:
                       f"{(time.perf_counter() - t0) * 10:.2f} ms mean")
         finally:
             server.stop(settings)
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ SELECT event FROM changes WHERE (CAST(? AS VARCHAR) IS NULL OR epoch = ?) ORDER 
 
 -- name: changes_all
 -- Every alerted change with its id, oldest first (the plugin delivers the ones it has not seen).
-SELECT id, event FROM changes ORDER BY recorded_at, id;
+SELECT id, event, recorded_at FROM changes ORDER BY recorded_at, id;
 
 -- name: changes_undelivered
 SELECT id, event FROM changes WHERE NOT delivered ORDER BY recorded_at, id;

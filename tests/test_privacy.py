@@ -14,7 +14,7 @@ import pytest
 
 from test_alerts import _Hook
 from test_faults import make_archive
-from treadmap import pipeline, server, state
+from treadmap import pipeline, schedule, server, state
 from treadmap.config import Settings
 from treadmap.export import dumps, to_geojson
 
@@ -38,13 +38,17 @@ def _scan(text: str, ids: set[str], where: str) -> None:
 def _derived_state_text(settings: Settings) -> str:
     """All tables of the DuckDB state except the input quarantine, plus the vote files."""
     parts = []
-    with duckdb.connect(str(state.db_path(settings.state)), read_only=True) as con:
-        tables = [r[0] for r in con.execute("SHOW TABLES").fetchall()]
-        assert {"epochs", "runs", "changes"} <= set(tables)
-        for t in tables:
-            if t.startswith("quarantine"):
-                continue
-            parts.append(json.dumps(con.execute(f'SELECT * FROM "{t}"').fetchall(), default=str))
+    seen: set[str] = set()
+    for db in (state.db_path(settings.state), schedule.runs_db_path(settings)):
+        with duckdb.connect(str(db), read_only=True) as con:
+            tables = [r[0] for r in con.execute("SHOW TABLES").fetchall()]
+            seen.update(tables)
+            for t in tables:
+                if t.startswith("quarantine"):
+                    continue
+                rows = con.execute(f'SELECT * FROM "{t}"').fetchall()
+                parts.append(json.dumps(rows, default=str))
+    assert {"epochs", "runs", "changes"} <= seen
     for f in sorted((settings.state / "votes").rglob("*")):
         if f.suffix == ".parquet":
             parts.append(json.dumps(pq.read_table(f).to_pylist(), default=str))

@@ -31,6 +31,7 @@ True
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import json
 import logging
 import os
@@ -90,7 +91,8 @@ class TreadmapPlugin:
         self.poll_seconds = poll_seconds
         self._subscribers: list[Callback] = []
         self._lock = threading.RLock()
-        self._seen: set[str] | None = None
+        self._seen: set[str] = set()
+        self._since: dt.datetime | None = None
         self._scheduler: Any = None
         self._child: subprocess.Popen[bytes] | None = None
         self._job: subprocess.Popen[str] | None = None
@@ -103,11 +105,11 @@ class TreadmapPlugin:
     def subscribe(self, callback: Callback) -> Callable[[], None]:
         """Call *callback* with every change event alerted from now on; returns an unsubscribe.
 
-        Events raised before the first subscription (or before :meth:`start`) are not replayed.
+        Events recorded before the first subscription (or before :meth:`start`) are not
+        replayed.
         """
         with self._lock:
-            if self._seen is None:
-                self._seen = set(self._change_ids())
+            self._mark_start()
             self._subscribers.append(callback)
 
         def unsubscribe() -> None:
@@ -117,29 +119,39 @@ class TreadmapPlugin:
 
         return unsubscribe
 
-    def _changes(self) -> list[tuple[str, ChangeEvent]]:
+    def _mark_start(self) -> None:
+        if self._since is None:
+            self._since = dt.datetime.now(dt.UTC)
+
+    def _changes(self) -> list[tuple[str, ChangeEvent]] | None:
+        """Stored changes recorded since the first subscription; ``None`` while a refresh holds
+        the refresh lock (the epoch state is not opened under a running refresh)."""
         from treadmap import drift, resources, state
+        from treadmap.schedule import _state_db, lock_holder
 
-        db = state.db_path(self.settings.state)
-        if not db.exists():
+        if not state.db_path(self.settings.state).exists():
             return []
-        from treadmap.schedule import _state_db
-
+        if lock_holder(self.settings) is not None:
+            return None
         with _state_db(self.settings) as con:
             drift.ensure_tables(con)
             rows = con.execute(resources.statement("drift", "changes_all")).fetchall()
-        return [(str(i), ChangeEvent.from_json(json.loads(e))) for i, e in rows]
-
-    def _change_ids(self) -> list[str]:
-        return [i for i, _ in self._changes()]
+        since = self._since
+        return [(str(i), ChangeEvent.from_json(json.loads(e))) for i, e, at in rows
+                if since is None or at is None or at >= since]
 
     def deliver_new_events(self) -> list[ChangeEvent]:
-        """Pass change events stored since the last call to the subscribers; return them."""
+        """Pass change events stored since the last call to the subscribers; return them.
+
+        Nothing is delivered (and nothing lost) while a refresh is running; the events come
+        with the next call.
+        """
         with self._lock:
-            if self._seen is None:
-                self._seen = set(self._change_ids())
+            self._mark_start()
+            found = self._changes()
+            if not found:
                 return []
-            new = [(i, e) for i, e in self._changes() if i not in self._seen]
+            new = [(i, e) for i, e in found if i not in self._seen]
             self._seen.update(i for i, _ in new)
             subs = list(self._subscribers)
         for _, e in new:
@@ -162,8 +174,7 @@ class TreadmapPlugin:
         from treadmap import pipeline
 
         with self._lock:
-            if self._seen is None:
-                self._seen = set(self._change_ids())
+            self._mark_start()
         result = pipeline.refresh(self.settings, **options)
         self.deliver_new_events()
         return result
@@ -202,8 +213,7 @@ class TreadmapPlugin:
         with self._lock:
             if self.running:
                 return
-            if self._seen is None:
-                self._seen = set(self._change_ids())
+            self._mark_start()
             self._stop.clear()
             if self.mode == "thread":
                 self._scheduler = build_scheduler(self.settings, blocking=False,

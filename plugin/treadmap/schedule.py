@@ -173,24 +173,60 @@ def refresh_lock(
 # --------------------------------------------------------------------------------------------
 
 
-@contextmanager
-def _state_db(settings: Settings, *, attempts: int = 60) -> Iterator[Any]:
-    """A connection to the DuckDB state with the ``runs`` table, retrying while another process
-    has the file open (DuckDB allows one writing process at a time)."""
-    from treadmap import resources, state
+def _retrying(open_: Callable[[], Any], *, attempts: int) -> tuple[ExitStack, Any]:
+    """Enter the connection context *open_* returns, retrying on DuckDB's cross-process file
+    lock (one writing process at a time) with back-off."""
+    import duckdb
 
     delay = 0.05
     for i in range(attempts):
         stack = ExitStack()
         try:
-            con = stack.enter_context(state.connect(settings.state))
-            break
-        except ArchiveError as exc:
+            return stack, stack.enter_context(open_())
+        except (ArchiveError, duckdb.IOException) as exc:
             stack.close()
             if "lock" not in str(exc).lower() or i == attempts - 1:
                 raise
         time.sleep(delay)
         delay = min(delay * 1.5, 0.5)
+    raise AssertionError("unreachable")
+
+
+@contextmanager
+def _state_db(settings: Settings, *, attempts: int = 60) -> Iterator[Any]:
+    """A connection to the DuckDB state (``<state>/treadmap.duckdb``), retrying while another
+    process has the file open."""
+    from treadmap import state
+
+    stack, con = _retrying(lambda: state.connect(settings.state), attempts=attempts)
+    with stack:
+        yield con
+
+
+def runs_db_path(settings: Settings) -> Path:
+    """``<state>/runs.duckdb``: the run records, apart from the epoch state so that
+    ``treadmap status`` never has to open the file a running refresh writes."""
+    return settings.state / "runs.duckdb"
+
+
+@contextmanager
+def _runs_db(settings: Settings, *, attempts: int = 80) -> Iterator[Any]:
+    """A connection to the runs database with the ``runs`` table (``schemas/runs.sql``)."""
+    import duckdb
+
+    from treadmap import resources
+
+    settings.state.mkdir(parents=True, exist_ok=True)
+
+    @contextmanager
+    def open_() -> Iterator[Any]:
+        con = duckdb.connect(str(runs_db_path(settings)))
+        try:
+            yield con
+        finally:
+            con.close()
+
+    stack, con = _retrying(open_, attempts=attempts)
     with stack:
         con.execute(resources.schema("runs", ".sql"))
         yield con
@@ -232,7 +268,7 @@ class Run:
         from treadmap.resources import statement
 
         f = self.fields
-        with _state_db(self.settings) as con:
+        with _runs_db(self.settings) as con:
             con.execute(statement("runs", "update"), {
                 "id": self.id, "status": status, "ended": ended,
                 "days": f.get("days"), "sightings": f.get("sightings"),
@@ -261,7 +297,7 @@ def mark_interrupted(settings: Settings) -> int:
 
     host = socket.gethostname()
     n = 0
-    with _state_db(settings) as con:
+    with _runs_db(settings) as con:
         rows = con.execute(statement("runs", "running")).fetchall()
         for run_id, pid, run_host in rows:
             if run_host == host and pid is not None and not _pid_alive(int(pid)):
@@ -294,7 +330,7 @@ def record_run(settings: Settings, *, trigger: str | None = None) -> Iterator[Ru
     started = dt.datetime.now(UTC)
     run = Run(settings, f"{started:%Y%m%dT%H%M%S%f}-{os.getpid()}", started,
               trigger or os.environ.get(TRIGGER_ENV) or "manual")
-    with _state_db(settings) as con:
+    with _runs_db(settings) as con:
         con.execute(statement("runs", "insert"), {
             "id": run.id, "started": started, "trigger": run.trigger, "pid": os.getpid(),
             "host": socket.gethostname(), "command": _command_line(),
@@ -341,7 +377,7 @@ def last_runs(settings: Settings, *, limit: int = 10) -> list[RunRecord]:
     """The newest *limit* runs, newest first."""
     from treadmap.resources import statement
 
-    with _state_db(settings) as con:
+    with _runs_db(settings) as con:
         rows = con.execute(statement("runs", "last"), {"limit": limit}).fetchall()
     out = []
     for r in rows:

@@ -77,10 +77,13 @@ def status(
 
     settings = settings_of(ctx)
     runs = schedule.last_runs(settings, limit=limit)
-    with schedule._state_db(settings) as con:
-        epochs = state.epochs(con)
-    current = epochs[-1] if epochs else None
     holder = schedule.lock_holder(settings)
+    epochs: list[state.EpochRecord] = []
+    if holder is None and state.db_path(settings.state).exists():
+        # never open the epoch state while a refresh writes it (DuckDB: one writing process)
+        with schedule._state_db(settings) as con:
+            epochs = state.epochs(con)
+    current = epochs[-1] if epochs else None
     nxt = schedule.next_fire(settings)
     if as_json:
         typer.echo(json.dumps({
@@ -109,7 +112,11 @@ def status(
             str(c.get("changes", "")), (r.error or "")[:80],
         )
     console.print(table)
-    if current is None:
+    if current is None and holder is not None:
+        last = next((r.epoch for r in runs if r.status == "ok" and r.epoch), None)
+        console.print(f"current epoch: {last or 'none yet'} (as of the last run; a refresh is "
+                      "running)", highlight=False)
+    elif current is None:
         console.print("current epoch: none yet (run `treadmap refresh`)")
     else:
         pub = "published" if current.published else "[yellow]not published (pending)[/]"

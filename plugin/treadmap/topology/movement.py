@@ -13,8 +13,14 @@ off is room-like:
 * and, after removing rooms nested further in, what remains still satisfies both (a lane
   leading to a room is not a room itself).
 
-The doorway is placed on the bridge path, midway between the junction on the corridor side and
-the junction where the room's lanes fan out, with a line across linked space there.
+A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
+two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
+Rooms whose doorway lies in a dead spot are separate pieces of seen space; :func:`gap_doors`
+joins them where trusted links cross the gap.
+
+The doorway is placed on the bridge path ``door_offset`` (0.75 m, half a corridor) from the
+junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
+the path is shorter, with a line across linked space there.
 """
 
 from __future__ import annotations
@@ -128,27 +134,22 @@ def bridge_doors(
         parent = {root: -1}
         for a, b in nx.dfs_edges(tree, source=root):
             parent[b] = a
-        subtree: dict[int, _Side] = {}
-        claimed: dict[int, _Side] = {}  # what nested accepted rooms took away
+        # lanes of each subtree not yet given to a room nested further in
+        unclaimed: dict[int, _Side] = {}
         for node in order:
             s = _Side()
             s.add(stats[node])
-            taken = _Side(length=0.0, dwell=0.0)
             for ch in tree.neighbors(node):
                 if parent.get(ch) == node:
-                    s.add(subtree[ch])
                     br = tree.edges[node, ch]["bridge"]
                     e = simple.edges[br]
                     s.add(_edge_side(e["pixels"], nx_, res, dw, e["length"]))
-                    taken.length += claimed[ch].length
-                    taken.dwell += claimed[ch].dwell
-            subtree[node] = s
-            claimed[node] = taken
+                    s.add(unclaimed[ch])
+            unclaimed[node] = s
             if node == root:
                 continue
-            remain = s.minus(taken)
-            room_like = (s.extent(res) >= min_extent and remain.length >= min_extent
-                         and remain.dwell >= min_dwell_share * dwell_per_m * remain.length)
+            room_like = (s.extent(res) >= min_extent and s.length >= min_extent
+                         and s.dwell >= min_dwell_share * dwell_per_m * s.length)
             if room_like:
                 br = tree.edges[parent[node], node]["bridge"]
                 pix = simple.edges[br]["pixels"]
@@ -158,7 +159,7 @@ def bridge_doors(
                 cp = _door_on(pix, skel, space, offset=door_offset)
                 if cp is not None:
                     out.append(cp)
-                claimed[node] = _Side(length=s.length, dwell=s.dwell)
+                    unclaimed[node] = _Side()
     out.sort(key=lambda c: c.p)
     return out
 
@@ -314,12 +315,14 @@ def pair_doors(
             other = set(local.nodes) - comp
             if comp & edge_of_local and other & edge_of_local:
                 continue  # both sides reach beyond the neighbourhood: not a cut of the building
-            side_nodes = other if comp & edge_of_local else comp
-            if not (side_nodes & edge_of_local) and (other & edge_of_local or
-                                                     len(side_nodes) <= len(other)):
-                pass
+            if comp & edge_of_local:
+                side_nodes = other
+            elif other & edge_of_local:
+                side_nodes = comp
+            else:  # the whole building lies within reach: cut off the smaller part
+                side_nodes = comp if len(comp) <= len(other) else other
             side = _Side()
-            for a, b, d in simple.subgraph(side_nodes).edges(data=True):
+            for _a, _b, d in simple.subgraph(side_nodes).edges(data=True):
                 side.add(d["side"])
             if side.length > max_side_frac * total.length:
                 continue
@@ -332,7 +335,7 @@ def pair_doors(
     for _, e1, e2, nodes in found:
         if nodes & taken:
             continue
-        taken |= nodes
+        pair: list[CriticalPoint] = []
         for e in (e1, e2):
             pix = simple.edges[e]["pixels"]
             inner = e[0] if e[0] in nodes else e[1]
@@ -340,6 +343,13 @@ def pair_doors(
                 pix = pix[::-1]
             cp = _door_on(pix, skel, space, offset=door_offset)
             if cp is not None:
-                out.append(cp)
+                pair.append(cp)
+        if len(pair) != 2:
+            continue
+        # two doors of one room lie apart; the two sides of a table or desk do not
+        if np.hypot(pair[0].p[0] - pair[1].p[0], pair[0].p[1] - pair[1].p[1]) * res < min_extent:
+            continue
+        taken |= nodes
+        out += pair
     out.sort(key=lambda c: c.p)
     return out

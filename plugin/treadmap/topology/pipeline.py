@@ -137,6 +137,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 continue
             part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
             part.doors.append(len(part.cuts) - 1)
+        _absorb_fragments(part, space.res, extent)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
                                      max_clearance=door_width / 2), space.res)
@@ -157,6 +158,32 @@ def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
         if box is not None:
             out[k] = float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)
     return out
+
+
+def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> None:
+    """Give regions spanning less than a room to the nearest region (within a room's span).
+
+    Dead spots and seldom-used corners leave islands of seen space; they are parts of the room
+    around them, not rooms (movement mode)."""
+    rooms = part.rooms
+    for lb in sorted(extent, key=lambda k: (extent[k], k)):
+        if extent.get(lb, 0.0) >= MIN_ROOM_EXTENT_M or not (rooms == lb).any():
+            continue
+        others = (rooms > 0) & (rooms != lb)
+        if not others.any():
+            continue
+        dist, idx = ndi.distance_transform_edt(~others, return_indices=True)
+        mask = rooms == lb
+        k = int(np.argmin(np.where(mask, dist, np.inf)))
+        if dist.flat[k] * res > MIN_ROOM_EXTENT_M:
+            continue
+        j, i = divmod(k, rooms.shape[1])
+        target = int(rooms[idx[0, j, i], idx[1, j, i]])
+        rooms[mask] = target
+        part.room_of[part.room_of == lb] = target
+        extent[target] = max(extent.get(target, 0.0), extent.pop(lb))
+    part.doors = [k for k in part.doors
+                  if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
 
 
 def space_sub(space: Space, box: tuple[slice, slice]) -> Space:

@@ -222,7 +222,8 @@ def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPo
     y0 = space.y0 + sj * space.res
     y1 = y0 + space.res
     boxes = shapely.box(x0, y0, x1, y1)
-    geom = shapely.union_all(boxes)
+    # row runs tile the mask without overlap: a coverage union is exact and much faster
+    geom = shapely.coverage_union_all(boxes)
     geom = shapely.simplify(geom, 0.0)
     if isinstance(geom, Polygon | MultiPolygon):
         return geom
