@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from PIL import Image
+from scipy import ndimage
 
 from treadmap.config import Settings
 from treadmap.floorplan import FloorPlan
@@ -33,6 +34,8 @@ class DemoRoom:
     y0: float
     x1: float
     y1: float
+
+    anchor: tuple[float, float] = (0.0, 0.0)
 
     @property
     def centre(self) -> tuple[float, float]:
@@ -108,6 +111,12 @@ def demo_building() -> DemoBuilding:
             _box(furnished, r.x1 - 3.2, far_y, r.x1 - 0.4, far_y + 0.7, False)
     kitchen = next(r for r in rooms if r.name == "Kitchen")
     _box(furnished, kitchen.x0, kitchen.y0, kitchen.x0 + 0.6, kitchen.y1 - 1.0, False)  # counter
+    # Each room's anchor: its furnished free point farthest from any obstacle (not on a table).
+    clearance = ndimage.distance_transform_edt(furnished)
+    for k, r in enumerate(rooms, start=1):
+        inside = np.where((truth == k) & furnished, clearance, -1.0)
+        row, col = np.unravel_index(int(np.argmax(inside)), inside.shape)
+        r.anchor = (float((col + 0.5) * RES), float((free.shape[0] - row - 0.5) * RES))
     return DemoBuilding(
         plan=FloorPlan(free=free, resolution=RES, name="demo"),
         furnished=FloorPlan(free=furnished, resolution=RES, name="demo_furnished"),
@@ -185,14 +194,33 @@ def run_demo(
     if graph:
         from treadmap import operators, world
 
-        named = operators.name_regions_at(settings, {r.name: r.centre for r in building.rooms})
-        console.print(f"operator named {len(named)} discovered spaces after the demo plan")
+        named = operators.name_regions_at(settings, {r.name: r.anchor for r in building.rooms})
+        console.print(
+            f"operator named {len(set(named.values()))} discovered spaces after the demo plan"
+        )
         result = pipeline.refresh(settings, publish=True)
-        client = world.connect(settings)
-        try:
-            answer = client.can_reach("Office 1", "Kitchen")
-        finally:
-            client.close()
-        console.print(f"can I get to the Kitchen from Office 1? {answer}")
-    console.print(f"results: state {settings.state}, files in {out}")
+        # Ask about two named rooms that were discovered as distinct spaces.
+        by_space: dict[str, str] = {}
+        for name in ("Office 1", "Kitchen", *sorted(named)):
+            if name in named and named[name] not in by_space:
+                by_space[named[name]] = name
+        asked = list(by_space.values())[:2]
+        if len(asked) < 2:
+            console.print("fewer than two rooms were discovered apart; no question to ask")
+        else:
+            client = world.connect(settings)
+            try:
+                reach = client.can_reach(asked[0], asked[1])
+            finally:
+                client.close()
+            answer = reach.to_json()
+            route = " → ".join(str(x) for x in (reach.labels or reach.path))
+            console.print(
+                f"can I get to {asked[1]} from {asked[0]}? "
+                + (f"yes: {route}" if reach.reachable else "no")
+            )
+    console.print(
+        f"results: state {settings.state} (epochs in treadmap.duckdb), files in {out} "
+        "(demo.geojson, plans, sightings); `treadmap neo4j stop` stops the graph server"
+    )
     return answer
