@@ -211,3 +211,29 @@ def test_cli_exit_codes(tmp_path: Path) -> None:
     )
     assert mixed.exit_code == 0 and "missing.csv" in mixed.output
     assert "Example" in runner.invoke(app, ["ingest", "--help"]).output
+
+
+def test_reflection_spikes_out_and_back_but_not_walking() -> None:
+    from treadmap.ingest import reflection_spikes
+
+    t = pa.array([i * 1_000_000 for i in range(8)], pa.timestamp("us", tz="UTC"))
+    # seated at (0,0) with a 3 m reflection at index 3; then walking away at 1.4 m/s
+    x = [0.0, 0.01, 0.0, 3.0, 0.02, 1.4, 2.8, 4.2]
+    table = pa.table({"person": ["a"] * 8, "t": t, "x": x, "y": [0.0] * 8})
+    assert reflection_spikes(table, spike_m=1.0, window_s=2.5).tolist() == [
+        False, False, False, True, False, False, False, False,
+    ]
+    # a long gap around the odd sighting is no evidence of a reflection
+    secs = [0, 1, 2, 30, 60, 61, 62, 63]
+    slow = table.set_column(
+        1, "t", pa.array([s * 1_000_000 for s in secs], pa.timestamp("us", tz="UTC"))
+    )
+    assert not reflection_spikes(slow, spike_m=1.0, window_s=2.5).any()
+    assert not reflection_spikes(table, spike_m=0.0, window_s=2.5).any()
+
+
+def test_reflection_spikes_are_quarantined(settings, tmp_path: Path) -> None:
+    xs = [0.0, 0.01, 0.0, 3.0, 0.02, 0.0]
+    text = "person,t,x,y\n" + "".join(f"p,{1767603600 + i},{x},0\n" for i, x in enumerate(xs))
+    report = ingest_paths(settings, [write(tmp_path, "r.csv", text)])
+    assert report.reasons["reflection_spike"] == 1 and report.accepted == 5

@@ -54,6 +54,11 @@ class IngestSettings:
     z: str = "z"
     floor: str = "floor"
     max_speed: float = 10.0
+    #: Reflection spikes: a sighting at least ``spike_m`` from both time neighbours (each within
+    #: ``spike_window_s``) while those two lie within ``spike_m / 2`` of each other is a
+    #: reflection (the tag cannot go out and back like that). 0 disables the rule.
+    spike_m: float = 1.0
+    spike_window_s: float = 2.5
 
 
 @dataclass

@@ -9,7 +9,8 @@ directory); the raw identifier is never written anywhere.
 Bad input is never silently dropped and never stops good rows: every refused row goes to the
 quarantine (``<state>/quarantine/*.parquet``) with its file, row number, reason and detail.
 Reasons: ``missing_value``, ``wrong_type``, ``unparsable_time``, ``time_without_zone``,
-``non_finite``, ``malformed_row``, ``duplicate`` and ``speed_outlier``.
+``non_finite``, ``malformed_row``, ``duplicate``, ``speed_outlier`` (an impossible jump) and
+``reflection_spike`` (out and back between two sightings; see :func:`reflection_spikes`).
 """
 
 from __future__ import annotations
@@ -495,6 +496,52 @@ def speed_outliers(
     return np.asarray(_outlier_kernel(pid, t, x, y, float(max_speed), int(lookahead)))
 
 
+@numba.njit(cache=True)
+def _spike_kernel(
+    pid: npt.NDArray[np.int64],
+    t: npt.NDArray[np.float64],
+    x: npt.NDArray[np.float64],
+    y: npt.NDArray[np.float64],
+    spike: float,
+    window: float,
+) -> npt.NDArray[np.bool_]:  # pragma: no cover - compiled
+    n = t.shape[0]
+    bad = np.zeros(n, dtype=np.bool_)
+    for i in range(1, n - 1):
+        a, b = i - 1, i + 1
+        if pid[a] != pid[i] or pid[b] != pid[i]:
+            continue
+        if t[i] - t[a] > window or t[b] - t[i] > window:
+            continue
+        d_in = np.hypot(x[i] - x[a], y[i] - y[a])
+        d_out = np.hypot(x[b] - x[i], y[b] - y[i])
+        d_ab = np.hypot(x[b] - x[a], y[b] - y[a])
+        if d_in >= spike and d_out >= spike and d_ab <= 0.5 * spike:
+            bad[i] = True
+    return bad
+
+
+def reflection_spikes(
+    table: pa.Table, *, spike_m: float, window_s: float
+) -> npt.NDArray[np.bool_]:
+    """Flag out-and-back spikes: the signature of an ultrasonic reflection (paper §3–4).
+
+    A sighting is a spike when it lies at least *spike_m* from both its time neighbours (each
+    within *window_s* seconds) while the two neighbours lie within ``spike_m / 2`` of each
+    other: walking people move on, they do not jump a metre away and back between two
+    sightings. Reflections of 1–5 m pass any plausible speed limit at 1 Hz, yet linked out and
+    back they would vote for cell edges through walls. *table* must be sorted by (person, t).
+    """
+    if table.num_rows < 3 or spike_m <= 0:
+        return np.zeros(table.num_rows, dtype=np.bool_)
+    persons = pc.dictionary_encode(table["person"]).combine_chunks().indices
+    pid = np.asarray(persons.to_numpy(zero_copy_only=False), dtype=np.int64)
+    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
+    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
+    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    return np.asarray(_spike_kernel(pid, t, x, y, float(spike_m), float(window_s)))
+
+
 # --------------------------------------------------------------------------------------------
 # Archive writing
 
@@ -650,6 +697,28 @@ def ingest_table(
                     }
                 )
             good = good.filter(pa.array(~bad))
+            raw_person = raw_person.filter(pa.array(~bad))
+        spikes = reflection_spikes(
+            good, spike_m=settings.ingest.spike_m, window_s=settings.ingest.spike_window_s
+        )
+        if spikes.any():
+            flagged = good.filter(pa.array(spikes))
+            for rec, pid in zip(
+                flagged.to_pylist(), raw_person.filter(pa.array(spikes)).to_pylist(), strict=True
+            ):
+                quarantine.append(
+                    {
+                        "row": rec["row"],
+                        "reason": "reflection_spike",
+                        "person": pid,
+                        "detail": f"{settings.ingest.spike_m:g} m out and back between two "
+                        "sightings",
+                        "values": json.dumps(
+                            {"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]}
+                        ),
+                    }
+                )
+            good = good.filter(pa.array(~spikes))
     con = _connect()
     days: list[str] = []
     if good.num_rows:

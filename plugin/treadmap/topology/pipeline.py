@@ -144,7 +144,9 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         labels, cuts = cut_regions(space, pts)
         part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
                       min_room_area=min_room_area)
-    objs = find_objects(space, part.rooms)
+    # in linked space small holes are gaps between lanes; an object people walk around (a
+    # table, Fig. 12) is at least half a square metre
+    objs = find_objects(space, part.rooms, min_area_m2=0.5 if mode == "movement" else 0.1)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
