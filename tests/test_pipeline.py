@@ -68,3 +68,52 @@ def test_epoch_window() -> None:
     assert pipeline.epoch_window(days, until=None, epoch_days=27) == days[1:]
     assert pipeline.epoch_window(days, until="2026-01-27", epoch_days=27) == days[:3]
     assert pipeline.epoch_window([], until=None, epoch_days=27) == []
+
+
+@pytest.fixture(scope="module")
+def demo_sightings(tmp_path_factory):
+    import pyarrow.parquet as pq
+
+    from treadmap import simulate
+    from treadmap.demo import demo_building, truth_png
+
+    building = demo_building()
+    table = simulate.simulate(
+        building.furnished, truth=truth_png(building), people=6, hours=2.0, days=2, seed=11
+    )
+    path = tmp_path_factory.mktemp("demo") / "sightings.parquet"
+    pq.write_table(table, path)
+    return path
+
+
+def test_refresh_end_to_end_is_deterministic(demo_sightings, tmp_path: Path) -> None:
+    from treadmap import state
+
+    texts = []
+    for k in range(2):
+        s = load_settings(None, env={}, state=tmp_path / f"s{k}")
+        ingest_paths(s, [demo_sightings])
+        result = pipeline.refresh(s, publish=False)
+        assert result.epoch == "2026-01-05..2026-01-06"
+        assert result.counts["regions"] >= 1 and result.sightings > 1000
+        texts.append(state.topology_json(pipeline.load_topology(s)))
+        again = pipeline.refresh(s, publish=False)
+        assert again.days_processed == [] and again.digest == result.digest
+    assert texts[0] == texts[1]
+
+
+def test_refresh_until_and_window(demo_sightings, tmp_path: Path) -> None:
+    s = load_settings(None, env={}, state=tmp_path / "s")
+    ingest_paths(s, [demo_sightings])
+    one = pipeline.refresh(s, publish=False, until="2026-01-05")
+    assert one.epoch == "2026-01-05..2026-01-05" and one.days_in_epoch == ["2026-01-05"]
+    win = pipeline.refresh(s, publish=False, epoch_days=1)
+    assert win.days_in_epoch == ["2026-01-06"]
+
+
+def test_refresh_without_data_is_a_clear_error(tmp_path: Path) -> None:
+    from treadmap.errors import ArchiveError
+
+    s = load_settings(None, env={}, state=tmp_path / "empty")
+    with pytest.raises(ArchiveError, match="no sightings archived"):
+        pipeline.refresh(s, publish=False)

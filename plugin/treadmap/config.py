@@ -68,6 +68,8 @@ class TopologySettings:
     door_width: float = 1.5
     resolution: float = 0.05
     min_room_area: float = 1.0
+    #: A critical line is a door when both regions it joins are this many times wider.
+    door_ratio: float = 1.5
 
 
 @dataclass

@@ -197,19 +197,16 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
 
 
 def _apply_decisions(settings: Settings, topo: Topology) -> list[str]:
-    try:
-        from treadmap import operators
-    except ImportError:
-        return []
-    if not hasattr(operators, "apply_stored_decisions"):
-        return []
-    topo_new, report = operators.apply_stored_decisions(settings, topo)
-    topo.regions, topo.doorways, topo.objects = (
-        topo_new.regions,
-        topo_new.doorways,
-        topo_new.objects,
-    )
-    return [str(r) for r in report]
+    """Re-apply the operators' stored decisions (paper §5) to a new epoch, in place.
+
+    Returns one line per decision that no longer matches anything (reported, not dropped).
+    """
+    from treadmap import operators
+
+    decided, report = operators.apply_stored_decisions(settings, topo)
+    topo.regions, topo.doorways, topo.objects = decided.regions, decided.doorways, decided.objects
+    topo.waypoints, topo.paths = decided.waypoints, decided.paths
+    return [str(r) for r in report if getattr(r, "status", "") == "unmatched"]
 
 
 def publish_pending(settings: Settings, result: RefreshResult) -> None:
