@@ -213,20 +213,16 @@ def test_single_sighting_person_is_processed(tmp_path: Path) -> None:
     assert result.epoch == "2026-03-02..2026-03-02" and not result.problems
 
 
-@pytest.mark.xfail(strict=True, reason="ingest (lead) does not yet quarantine future-dated "
-                   "sightings: a 2099 day becomes the epoch window's end")
 def test_future_timestamps_are_quarantined_and_do_not_move_the_epoch(tmp_path: Path) -> None:
     s = make_archive(tmp_path, days=2, people=3, hours=0.3)
     skew = tmp_path / "skew.parquet"
     pq.write_table(office_day(np.random.default_rng(9), people=2, hours=0.1, day="2099-03-02"),
                    skew)
     rep = ingest_paths(s, [skew])
-    assert rep.accepted == 0 and sum(rep.reasons.values()) > 0
+    assert rep.accepted == 0 and rep.reasons["future_time"] > 0
     assert pipeline.refresh(s, publish=False).epoch == "2026-03-02..2026-03-03"
 
 
-@pytest.mark.xfail(strict=True, reason="ingest (lead) does not yet recognise millimetre "
-                   "coordinates: half the rows pass as metres, half become speed outliers")
 def test_millimetre_coordinates_are_rejected_with_a_clear_reason(tmp_path: Path) -> None:
     s = make_archive(tmp_path, days=1, people=3, hours=0.3)
     t = office_day(np.random.default_rng(3), people=2, hours=0.2, day="2026-03-03")

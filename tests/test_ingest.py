@@ -237,3 +237,16 @@ def test_reflection_spikes_are_quarantined(settings, tmp_path: Path) -> None:
     text = "person,t,x,y\n" + "".join(f"p,{1767603600 + i},{x},0\n" for i, x in enumerate(xs))
     report = ingest_paths(settings, [write(tmp_path, "r.csv", text)])
     assert report.reasons["reflection_spike"] == 1 and report.accepted == 5
+
+
+def test_wrong_unit_file_is_refused_and_scale_fixes_it(tmp_path: Path) -> None:
+    rows = "".join(f"p,{1767603600 + i},{i * 1200.0},{500.0}\n" for i in range(20))
+    f = write(tmp_path, "mm.csv", "person,t,x,y\n" + rows)
+    s = load_settings(None, env={}, state=tmp_path / "st")
+    rep = ingest_paths(s, [f])
+    assert rep.accepted == 0 and rep.reasons["wrong_unit"] == 20
+    assert "millimetres" in quarantine_table(s.state)["detail"][0].as_py()
+    s2 = load_settings(None, env={"TREADMAP_INGEST_SCALE": "0.001"}, state=tmp_path / "st2")
+    rep2 = ingest_paths(s2, [f])
+    assert rep2.accepted == 20
+    assert pq.read_table(day_file(s2.state, "2026-01-05"))["x"][1].as_py() == pytest.approx(1.2)

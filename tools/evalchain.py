@@ -26,7 +26,7 @@ error in that cell and the run continues.
 Usage::
 
     .venv/bin/python tools/evalchain.py [--plans lab_ipa,office_a] [--jobs 2] [--seed 1]
-        [--no-simulate] [--no-ours] [--no-map] [--json eval.json] [--markdown eval.md]
+        [--no-simulate] [--sightings-dir DIR] [--no-ours] [--no-map] [--json F] [--markdown F]
 """
 
 from __future__ import annotations
@@ -150,6 +150,7 @@ class Config:
     run_ours: bool = True
     run_map: bool = True
     simulate: bool = True
+    sightings_dir: Path | None = None
     timeout_s: float = 3600.0
 
 
@@ -195,7 +196,18 @@ def _run(cmd: list[str], *, timeout: float) -> None:
 
 
 def sightings_file(plan: str, cfg: Config, report: Report) -> Path:
-    """Simulated week on the furnished plan (cached by plan images, parameters, code)."""
+    """Simulated week on the furnished plan (cached by plan images, parameters, code).
+
+    With ``--sightings-dir DIR`` the week is taken from ``DIR/NAME.*`` or ``DIR/NAME-*.*``
+    (Parquet/CSV/JSONL in the sightings contract, e.g. from another simulator) instead.
+    """
+    if cfg.sightings_dir is not None:
+        found = sorted(p for pat in (f"{plan}.*", f"{plan}-*")
+                       for p in cfg.sightings_dir.glob(pat)
+                       if p.suffix.lower() in (".parquet", ".csv", ".jsonl"))
+        if not found:
+            raise StageError(f"n/a: no sightings for {plan} in {cfg.sightings_dir}")
+        return found[0]
     furn, gt = IPA / f"{plan}_furnitures.png", IPA / f"{plan}_gt_segmentation.png"
     key = _sha(_file_sha(furn), _file_sha(gt), code_hash("simulate"),
                json.dumps([cfg.seed, cfg.people, cfg.hours, cfg.days, cfg.resolution]))
@@ -402,8 +414,9 @@ def render(results: dict[str, dict[str, dict[str, Any]]], cfg: Config) -> tuple[
     """The rich tables (per plan, means) and a Markdown version."""
     from rich.table import Table
 
-    table = Table(title=f"make eval — seed {cfg.seed}, {cfg.days} d × {cfg.people} people × "
-                        f"{cfg.hours:g} h", show_lines=False)
+    source = (f"sightings from {cfg.sightings_dir}" if cfg.sightings_dir else
+              f"seed {cfg.seed}, {cfg.days} d × {cfg.people} people × {cfg.hours:g} h")
+    table = Table(title=f"make eval — {source}", show_lines=False)
     table.add_column("plan")
     table.add_column("method")
     for _, head in METRICS:
@@ -457,6 +470,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-map", action="store_true", help="skip ours·map")
     ap.add_argument("--no-simulate", action="store_true",
                     help="use only already cached simulated weeks (others: n/a)")
+    ap.add_argument("--sightings-dir", type=Path,
+                    help="take each plan's sightings from DIR/NAME*.parquet instead of simulating")
     ap.add_argument("--cache", type=Path, default=CACHE)
     ap.add_argument("--json", type=Path, help="also write all results as JSON")
     ap.add_argument("--markdown", type=Path, help="also write the tables as Markdown")
@@ -476,7 +491,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     cfg = Config(seed=args.seed, people=args.people, hours=args.hours, days=args.days,
                  cache=args.cache, run_ours=not args.no_ours, run_map=not args.no_map,
-                 simulate=not args.no_simulate)
+                 simulate=not args.no_simulate, sightings_dir=args.sightings_dir)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"),

@@ -59,6 +59,10 @@ class IngestSettings:
     #: reflection (the tag cannot go out and back like that). 0 disables the rule.
     spike_m: float = 1.0
     spike_window_s: float = 2.5
+    #: Sightings dated more than this many seconds after the ingest clock are quarantined.
+    max_future_s: float = 300.0
+    #: Multiply x, y, z by this to get metres (e.g. 0.001 for a millimetre feed).
+    scale: float = 1.0
 
 
 @dataclass

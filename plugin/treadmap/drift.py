@@ -307,6 +307,15 @@ def region_graph(topology: Topology) -> nx.Graph:
     return g
 
 
+def _components(g: nx.Graph) -> dict[str, int]:
+    """Region id → index of its connected component (reachability via doorways)."""
+    out: dict[str, int] = {}
+    for k, comp in enumerate(nx.connected_components(g)):
+        for n in comp:
+            out[n] = k
+    return out
+
+
 def _centre(geom: Any) -> tuple[float, float]:
     """A point inside (or, failing that, the centroid of) *geom*."""
     if geom.is_empty:
@@ -611,12 +620,13 @@ def _reach_events(
     common = sorted(set(labels_prev) & set(labels_curr))
     if len(common) < 2:
         return []
-    gp, gc = region_graph(prev), region_graph(curr)
+    comp_p = _components(region_graph(prev))
+    comp_c = _components(region_graph(curr))
     out: list[ChangeEvent] = []
     for i, a in enumerate(common):
         for b in common[i + 1:]:
-            was = nx.has_path(gp, labels_prev[a], labels_prev[b])
-            now = nx.has_path(gc, labels_curr[a], labels_curr[b])
+            was = comp_p[labels_prev[a]] == comp_p[labels_prev[b]]
+            now = comp_c[labels_curr[a]] == comp_c[labels_curr[b]]
             if was == now:
                 continue
             ra, rb = creg[labels_curr[a]], creg[labels_curr[b]]

@@ -10,7 +10,9 @@ Bad input is never silently dropped and never stops good rows: every refused row
 quarantine (``<state>/quarantine/*.parquet``) with its file, row number, reason and detail.
 Reasons: ``missing_value``, ``wrong_type``, ``unparsable_time``, ``time_without_zone``,
 ``non_finite``, ``malformed_row``, ``duplicate``, ``speed_outlier`` (an impossible jump) and
-``reflection_spike`` (out and back between two sightings; see :func:`reflection_spikes`).
+``reflection_spike`` (out and back between two sightings; see :func:`reflection_spikes`),
+``future_time`` (dated after the ingest clock: a skewed clock) and ``wrong_unit`` (a whole file
+whose implied walking speed says it is not in metres; see :func:`implied_speed`).
 """
 
 from __future__ import annotations
@@ -542,6 +544,26 @@ def reflection_spikes(
     return np.asarray(_spike_kernel(pid, t, x, y, float(spike_m), float(window_s)))
 
 
+def implied_speed(table: pa.Table, *, max_gap_s: float = 10.0) -> float:
+    """Median speed (m/s) implied by consecutive sightings of the same person.
+
+    People walk at about 1 m/s and sit still most of the time, so in metres this is well
+    under 2 m/s; a feed in millimetres or centimetres shows up as hundreds or thousands.
+    *table* must be sorted by (person, t). Returns 0 when no pair is within *max_gap_s*.
+    """
+    if table.num_rows < 2:
+        return 0.0
+    person = pc.dictionary_encode(table["person"]).combine_chunks().indices.to_numpy()
+    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
+    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
+    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    gaps = np.diff(t)
+    ok = (person[1:] == person[:-1]) & (gaps > 0) & (gaps <= max_gap_s)
+    if not ok.any():
+        return 0.0
+    return float(np.median(np.hypot(np.diff(x), np.diff(y))[ok] / gaps[ok]))
+
+
 # --------------------------------------------------------------------------------------------
 # Archive writing
 
@@ -666,6 +688,10 @@ def ingest_table(
     key = key or pseudonym_key(state)
     good = result.table
     quarantine = list(result.quarantine)
+    if good.num_rows and settings.ingest.scale != 1.0:
+        for name in ("x", "y", "z"):
+            i = good.column_names.index(name)
+            good = good.set_column(i, name, pc.multiply(good[name], settings.ingest.scale))
     if good.num_rows:
         raw_person = good["person"]
         encoded = pc.dictionary_encode(raw_person).combine_chunks()
@@ -679,6 +705,41 @@ def ingest_table(
         )
         good = good.take(order)
         raw_person = raw_person.take(order)
+        now_us = int(dt.datetime.now(dt.UTC).timestamp() * 1e6)
+        limit = now_us + int(settings.ingest.max_future_s * 1e6)
+        future = np.asarray(pc.cast(good["t"], pa.int64()).to_numpy()) > limit
+        speed = implied_speed(good.filter(pa.array(~future)))
+        if speed > settings.ingest.max_speed:
+            # The whole file is in another unit: refuse it rather than archive nonsense.
+            for rec in good.to_pylist():
+                quarantine.append(
+                    {
+                        "row": rec["row"],
+                        "reason": "wrong_unit",
+                        "person": None,
+                        "detail": f"median speed between consecutive sightings is {speed:.0f} "
+                        "m/s: coordinates look like millimetres or centimetres; convert them "
+                        "to metres or set [ingest] scale",
+                        "values": json.dumps({"x": rec["x"], "y": rec["y"]}),
+                    }
+                )
+            good = good.slice(0, 0)
+            raw_person = raw_person.slice(0, 0)
+            future = future[:0]
+        if future.any():
+            for rec in good.filter(pa.array(future)).to_pylist():
+                quarantine.append(
+                    {
+                        "row": rec["row"],
+                        "reason": "future_time",
+                        "person": None,
+                        "detail": f"t={rec['t'].isoformat()} is more than "
+                        f"{settings.ingest.max_future_s:g} s after the ingest clock",
+                        "values": json.dumps({"x": rec["x"], "y": rec["y"]}),
+                    }
+                )
+            good = good.filter(pa.array(~future))
+            raw_person = raw_person.filter(pa.array(~future))
         bad = speed_outliers(good, max_speed=settings.ingest.max_speed)
         if bad.any():
             flagged = good.filter(pa.array(bad))

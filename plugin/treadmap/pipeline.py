@@ -329,4 +329,5 @@ def summary(result: RefreshResult) -> dict[str, Any]:
         "published": result.published,
         "pending": result.pending,
         "problems": len(result.problems),
+        "changes": len(result.changes),
     }

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -37,15 +38,30 @@ def db_path(state: Path) -> Path:
 
 
 @contextmanager
-def connect(state: Path, *, read_only: bool = False) -> Iterator[duckdb.DuckDBPyConnection]:
-    """Open the state's DuckDB file (created with its schema on first use)."""
+def connect(
+    state: Path, *, read_only: bool = False, wait_s: float = 30.0
+) -> Iterator[duckdb.DuckDBPyConnection]:
+    """Open the state's DuckDB file (created with its schema on first use).
+
+    DuckDB lets one process at a time open the file; another holder is waited for up to
+    *wait_s* seconds.
+    """
     state.mkdir(parents=True, exist_ok=True)
     path = db_path(state)
     ro = read_only and path.exists()
-    try:
-        con = duckdb.connect(str(path), read_only=ro)
-    except duckdb.Error as exc:
-        raise ArchiveError(f"{path}: cannot open the state database: {exc}") from None
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            con = duckdb.connect(str(path), read_only=ro)
+            break
+        except duckdb.IOException as exc:
+            # Another process holds DuckDB's file lock for a moment (e.g. a refresh writing
+            # its epoch): wait for it rather than fail.
+            if "lock" not in str(exc).lower() or time.monotonic() > deadline:
+                raise ArchiveError(f"{path}: cannot open the state database: {exc}") from None
+            time.sleep(0.1)
+        except duckdb.Error as exc:
+            raise ArchiveError(f"{path}: cannot open the state database: {exc}") from None
     try:
         con.execute("SET TimeZone = 'UTC'")
         if not ro:

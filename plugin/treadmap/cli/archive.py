@@ -119,8 +119,11 @@ def refresh(
         bool, typer.Option("--no-publish", help="Do not publish to Neo4j.")
     ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    wait: Annotated[
+        bool, typer.Option("--wait", help="Wait for a refresh that holds the lock to finish.")
+    ] = False,
 ) -> None:
-    """Run the nightly job now: daily votes → epoch → topology → (publish).
+    """Run the nightly job now: daily votes → epoch → topology → drift → (publish).
 
     Example: treadmap refresh --epoch-days 27 --no-publish
     """
@@ -128,6 +131,8 @@ def refresh(
     from treadmap.cli import settings_of
 
     settings = settings_of(ctx)
+    if wait:
+        settings.schedule.lock_timeout = -1
     bar, update = _progress()
     with bar:
         result = pipeline.refresh(

@@ -72,7 +72,7 @@ def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
 
 def bridge_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
-    min_dwell_share: float = 0.5, door_offset: float | None = 0.75,
+    min_dwell_share: float = 0.0, door_offset: float | None = 0.75,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts."""
     if g.number_of_edges() == 0 or space.dwell is None:
@@ -259,7 +259,7 @@ def gap_doors(
 
 def pair_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
-    min_dwell_share: float = 0.5, door_offset: float | None = 0.75, max_side_frac: float = 0.5,
+    min_dwell_share: float = 0.0, door_offset: float | None = 0.75, max_side_frac: float = 0.5,
     reach: float = 15.0,
 ) -> list[CriticalPoint]:
     """Doorways of rooms with two openings (or lanes looping through one door twice).
@@ -352,4 +352,52 @@ def pair_doors(
         taken |= nodes
         out += pair
     out.sort(key=lambda c: c.p)
+    return out
+
+
+def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
+                        max_door_m: float) -> list[tuple[int, int]]:
+    """Pairs of regions to merge because they touch along more than a door's width.
+
+    A doorway is narrow (paper §5: a critical line no wider than a door); two regions of linked
+    space that share a boundary of free space longer than *max_door_m* are parts of one room
+    split at a branching of its lanes, not two rooms behind a door. The contact length is the
+    span (bounding-box diagonal plus one pixel) of the pixels of either side touching the other.
+    Returns ``(keep, drop)`` label pairs in the order they are to be applied.
+    """
+    span: dict[tuple[int, int], list[int]] = {}
+    for axis in (0, 1):
+        a = rooms[:-1, :] if axis == 0 else rooms[:, :-1]
+        b = rooms[1:, :] if axis == 0 else rooms[:, 1:]
+        m = (a > 0) & (b > 0) & (a != b)
+        js, is_ = np.nonzero(m)
+        la, lb = a[m], b[m]
+        for j, i, x, y in zip(js.tolist(), is_.tolist(), la.tolist(), lb.tolist(), strict=True):
+            key = (min(x, y), max(x, y))
+            box = span.setdefault(key, [j, j, i, i])
+            j2, i2 = (j + 1, i) if axis == 0 else (j, i + 1)
+            box[0] = min(box[0], j, j2)
+            box[1] = max(box[1], j, j2)
+            box[2] = min(box[2], i, i2)
+            box[3] = max(box[3], i, i2)
+    parent: dict[int, int] = {}
+
+    def find(x: int) -> int:
+        while parent.get(x, x) != x:
+            x = parent[x]
+        return x
+
+    out: list[tuple[int, int]] = []
+    for key in sorted(span):
+        box = span[key]
+        # the two rows/cols of the contact pairs add one pixel across the boundary
+        length = float(np.hypot(box[1] - box[0], box[3] - box[2])) * res
+        if length <= max_door_m:
+            continue
+        ra, rb = find(key[0]), find(key[1])
+        if ra == rb:
+            continue
+        keep, drop = min(ra, rb), max(ra, rb)
+        parent[drop] = keep
+        out.append((keep, drop))
     return out

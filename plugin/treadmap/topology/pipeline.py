@@ -34,7 +34,7 @@ from treadmap.model import (
 )
 from treadmap.topology.critical import CriticalPoint, critical_points, dedupe
 from treadmap.topology.graph import simplify, skeleton_graph
-from treadmap.topology.movement import bridge_doors, gap_doors, pair_doors
+from treadmap.topology.movement import bridge_doors, gap_doors, merge_wide_openings, pair_doors
 from treadmap.topology.objects import FoundObject, find_objects
 from treadmap.topology.regions import (
     Cut,
@@ -137,6 +137,10 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 continue
             part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
             part.doors.append(len(part.cuts) - 1)
+        for keep, drop in merge_wide_openings(part.rooms, space.res, max_door_m=door_width):
+            part.rooms[part.rooms == drop] = keep
+            part.room_of[part.room_of == drop] = keep
+            extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
         _absorb_fragments(part, space.res, extent)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
@@ -261,6 +265,11 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
     objects: list[SpaceObject] = []
     for o in res.objects:
         oid = stable_id("O", *o.centre)
+        n = 1
+        while oid in seen:  # two objects within half a metre: keep ids unique
+            n += 1
+            oid = f"{stable_id('O', *o.centre)}.{n}"
+        seen.add(oid)
         objects.append(SpaceObject(id=oid, polygon=o.polygon, kind=o.kind, size_m=o.size_m,
                                    orientation_deg=o.orientation_deg,
                                    region=id_of.get(o.room_label), mean_height_m=o.mean_height_m))
