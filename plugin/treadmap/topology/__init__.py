@@ -25,6 +25,7 @@ from treadmap.config import TopologySettings
 from treadmap.model import LinkageDiagram, Topology
 from treadmap.topology.linked import free_space_estimate, linked_space
 from treadmap.topology.mapmode import analyse_plan, plan_space, segment_plan
+from treadmap.topology.movement import movement_space
 from treadmap.topology.pipeline import TopologyResult, analyse
 from treadmap.topology.routes import Route, backbone_route, shortest_cell_route
 from treadmap.topology.space import Space
@@ -40,6 +41,7 @@ __all__ = [
     "build_topology",
     "free_space_estimate",
     "linked_space",
+    "movement_space",
     "plan_space",
     "segment_plan",
     "shortest_cell_route",
@@ -49,7 +51,7 @@ __all__ = [
 def analyse_diagram(ld: LinkageDiagram, *,
                     settings: TopologySettings | None = None) -> TopologyResult:
     """Every product of the topology stage in movement mode (see :class:`TopologyResult`)."""
-    space = free_space_estimate(ld)
+    space = movement_space(ld)
     return analyse(space, settings=settings, mode="movement")
 
 

@@ -13,17 +13,17 @@ decomposition (DuDe, Liu & Latecki) and the wall-end reasoning of MAORIS (Mielle
    radius is elongated (principal-axis ratio) — the end of a wall, not a bump or a room corner;
    its direction ``u`` points from the end into the wall.
 2. **Candidate cuts** continue each wall end's wall (along ``-u``) across the opening, in a
-   straight free line, to the first obstacle within ``MAX_CUT_M``, when that obstacle is a jamb —
-   within ``CORNER_REACH_M`` of a convex obstacle corner, not the middle of a wall met head-on:
-   a wide gap in a wall, or the open front of a cubicle whose front wall stops short of its
-   neighbour.
+   straight free line, to the first obstacle within ``MAX_CUT_M``: a wide gap in a wall, or the
+   open front of a cubicle whose front wall stops short of its neighbour's side wall.
 3. **Acceptance.**  All candidates are drawn at once; the pieces are merged back across every cut
    that does not separate two rooms — a piece smaller than a room (``min_room_area``) or a cut
    long relative to the smaller piece (``L² > SHORT_CUT · area``) — worst first.  A cut that
    does not disconnect anything (one side of a loop) changes nothing.
 
-Pairing parallel wall ends (the open front of an alcove) was tried and dropped: door jambs facing
-each other across a corridor look the same locally and chopped ring corridors.
+Requiring the continued wall to meet the far side at an obstacle corner (a jamb) was tried and
+dropped: cubicle fronts end on the flank of the neighbouring divider, and raster corners are
+jagged.  Pairing parallel wall ends (the open front of an alcove) was tried and dropped: door
+jambs facing each other across a corridor look the same locally and chopped ring corridors.
 """
 
 from __future__ import annotations
@@ -48,8 +48,6 @@ WALL_ELONGATION = 3.0
 MAX_CUT_M = 4.0
 #: A cut of length L is short relative to a part of area A when L² <= SHORT_CUT * A.
 SHORT_CUT = 2.0
-#: A continued wall meets the far jamb within this distance (metres) of an obstacle corner.
-CORNER_REACH_M = 0.15
 #: Pixels at each end of a cut that may touch the wall (the corner of a thick wall end).
 _END_SKIP = 3
 #: Shortest cut (metres): narrower gaps are cracks, not openings.
@@ -134,11 +132,6 @@ def _candidates(free: npt.NDArray[np.bool_], ends: list[WallEnd],
     """Candidate cuts (length in pixels, end a, end b), shortest first (module docstring, 2)."""
     max_px = MAX_CUT_M / res
     out: set[tuple[float, _Pix, _Pix]] = set()
-    # a cut joins two jambs: the continued wall must meet the obstacle at a corner of it (a wall
-    # end or the corner of a wall), not head-on in the middle of a wall
-    reach = max(1, int(round(CORNER_REACH_M / res)))
-    near_corner = ndi.binary_dilation(obstacle_corners(free),
-                                      structure=np.ones((2 * reach + 1, 2 * reach + 1), bool))
 
     def add(a: _Pix, b: _Pix) -> None:
         d = float(np.hypot(a[0] - b[0], a[1] - b[1]))
@@ -152,7 +145,7 @@ def _candidates(free: npt.NDArray[np.bool_], ends: list[WallEnd],
 
     for e in ends:  # each wall continues across the opening to the next obstacle
         h = _ray(free, e, max_px)
-        if h is not None and near_corner[h]:
+        if h is not None:
             add((e.j, e.i), h)
     return sorted(out)
 

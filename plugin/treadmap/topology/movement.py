@@ -31,7 +31,9 @@ import networkx as nx
 import numpy as np
 import numpy.typing as npt
 
+from treadmap.model import LinkageDiagram
 from treadmap.topology.critical import CriticalPoint, _second_obstacle
+from treadmap.topology.linked import free_space_estimate
 from treadmap.topology.skeleton import Skeleton
 from treadmap.topology.space import Space
 
@@ -401,3 +403,18 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
         parent[drop] = keep
         out.append((keep, drop))
     return out
+
+
+def movement_space(ld: LinkageDiagram, *, min_sightings: int = 1, share: float = 0.0) -> Space:
+    """Free space for movement mode: every seen cell and every linked edge (paper Fig. 8).
+
+    Ingest quarantines reflection spikes (:func:`treadmap.ingest.reflection_spikes`) and
+    speed outliers before the Linkage Diagram is built, so a single sighting is a place
+    someone stood and a thresholded link is a step someone took: both are free space, as in
+    the paper's Linkage Diagram (linked cells are free; a wall is a pair of walked cells with
+    no link between them, Fig. 5). The stricter options of
+    :func:`~treadmap.topology.linked.free_space_estimate` (repeated sightings, locally strong
+    links) were a defence against reflections linked out and back; on cleaned sightings they
+    only erase the seldom-walked lanes into rooms, i.e. the rooms themselves.
+    """
+    return free_space_estimate(ld, min_sightings=min_sightings, share=share)
