@@ -333,3 +333,27 @@ def test_shortest_cell_route_follows_links() -> None:
     cells = [ld.grid.cell_of(x, y) for x, y in route.coords]
     for a, b in zip(cells[:-1], cells[1:], strict=True):
         assert (a, b) in linked or (b, a) in linked
+
+
+def test_merge_wide_openings_merges_only_wider_than_a_door() -> None:
+    from treadmap.topology.movement import merge_wide_openings
+
+    rooms = np.zeros((40, 60), dtype=np.int32)
+    rooms[5:35, 5:30] = 1
+    rooms[5:35, 30:55] = 2  # touches region 1 along 30 px = 3 m at 0.1 m
+    rooms[36:39, 5:55] = 3  # separated from both by a row of obstacle
+    rooms[35, 10:15] = 3  # a 0.5 m doorway from region 1 to region 3
+    assert merge_wide_openings(rooms, 0.1, max_door_m=1.5) == [(1, 2)]
+    assert merge_wide_openings(rooms, 0.1, max_door_m=3.5) == []
+
+
+def test_movement_space_keeps_every_seen_and_linked_cell() -> None:
+    from treadmap.topology import free_space_estimate, movement_space
+
+    plan = two_rooms_plan()
+    ld = diagram_of(plan)
+    loose = movement_space(ld)
+    strict = free_space_estimate(ld)
+    assert loose.free.shape == strict.free.shape
+    # on this walk, single sightings and weak links only add free space
+    assert int(loose.free.sum()) >= int(strict.free.sum())

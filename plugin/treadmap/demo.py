@@ -141,6 +141,27 @@ def truth_png(building: DemoBuilding) -> npt.NDArray[np.bool_]:
     return gt
 
 
+def operator_points(building: DemoBuilding, topo: Any) -> dict[str, tuple[float, float]]:
+    """Where the demo's operator clicks to name rooms: in each room, a point of the discovered
+    region that overlaps the room most (each region named once, after its best room)."""
+    from shapely.geometry import box
+
+    best: dict[str, tuple[float, str, tuple[float, float]]] = {}
+    for room in building.rooms:
+        area = box(room.x0, room.y0, room.x1, room.y1)
+        scored = sorted(
+            ((r.polygon.intersection(area).area, r.id, r) for r in topo.regions),
+            key=lambda item: (-item[0], item[1]),
+        )
+        if not scored or scored[0][0] <= 0:
+            continue
+        overlap, rid, region = scored[0]
+        p = region.polygon.intersection(area).representative_point()
+        if rid not in best or best[rid][0] < overlap:
+            best[rid] = (overlap, room.name, (float(p.x), float(p.y)))
+    return {name: point for _, name, point in best.values()}
+
+
 def run_demo(
     settings: Settings,
     *,
@@ -194,7 +215,7 @@ def run_demo(
     if graph:
         from treadmap import operators, world
 
-        named = operators.name_regions_at(settings, {r.name: r.anchor for r in building.rooms})
+        named = operators.name_regions_at(settings, operator_points(building, topo))
         console.print(
             f"operator named {len(set(named.values()))} discovered spaces after the demo plan"
         )
@@ -214,7 +235,10 @@ def run_demo(
             finally:
                 client.close()
             answer = reach.to_json()
-            route = " → ".join(str(x) for x in (reach.labels or reach.path))
+            names = reach.labels or [None] * len(reach.path)
+            route = " → ".join(
+                label or space for label, space in zip(names, reach.path, strict=False)
+            )
             console.print(
                 f"can I get to {asked[1]} from {asked[0]}? "
                 + (f"yes: {route}" if reach.reachable else "no")

@@ -8,8 +8,9 @@ the rest by a single path — a *bridge* of the graph. A bridge is a doorway whe
 off is room-like:
 
 * it spans at least ``min_extent`` metres (a desk's own spur does not),
-* people stay there: it holds at least ``min_dwell_share`` of the sightings its lanes would hold
-  if used like the building's average lane (dwell where people sit),
+* optionally, people stay there: it holds at least ``min_dwell_share`` of the sightings its
+  lanes would hold if used like the building's average lane (default 0: on cleaned sightings,
+  where every seldom-walked lane is kept, the dwell test only rejected real rooms),
 * and, after removing rooms nested further in, what remains still satisfies both (a lane
   leading to a room is not a room itself).
 
@@ -18,7 +19,11 @@ two openings must lie at least ``min_extent`` apart, which the two sides of a ta
 Rooms whose doorway lies in a dead spot are separate pieces of seen space; :func:`gap_doors`
 joins them where trusted links cross the gap.
 
-The doorway is placed on the bridge path ``door_offset`` (0.75 m, half a corridor) from the
+Two regions touching along more than a door's width are one room split at a branching of its
+lanes (:func:`merge_wide_openings`). Free space for all this is :func:`movement_space`: every
+seen cell and every linked edge of the (reflection-free) Linkage Diagram.
+
+The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
 the path is shorter, with a line across linked space there.
 """
@@ -74,7 +79,7 @@ def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
 
 def bridge_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
-    min_dwell_share: float = 0.0, door_offset: float | None = 0.75,
+    min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts."""
     if g.number_of_edges() == 0 or space.dwell is None:
@@ -261,7 +266,7 @@ def gap_doors(
 
 def pair_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
-    min_dwell_share: float = 0.0, door_offset: float | None = 0.75, max_side_frac: float = 0.5,
+    min_dwell_share: float = 0.0, door_offset: float | None = 1.0, max_side_frac: float = 0.5,
     reach: float = 15.0,
 ) -> list[CriticalPoint]:
     """Doorways of rooms with two openings (or lanes looping through one door twice).

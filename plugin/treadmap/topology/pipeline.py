@@ -137,7 +137,9 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 continue
             part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
             part.doors.append(len(part.cuts) - 1)
-        for keep, drop in merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width):
+        # regions touching along well over a door's width are one room split at a lane branch
+        wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
+        for keep, drop in wide:
             part.rooms[part.rooms == drop] = keep
             part.room_of[part.room_of == drop] = keep
             extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
