@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,7 @@ import pytest
 pytest_plugins = ["neo4j_fixture"]
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(__import__("os").environ.get("TREADMAP_SHARED_DATA", ROOT.parent / "shared" / "data"))
+SHARED_DATA = Path(os.environ.get("TREADMAP_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 
 def shared_path(*parts: str) -> Path:

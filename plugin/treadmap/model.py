@@ -28,7 +28,8 @@ SpaceKind = Literal["room", "corridor", "unknown"]
 class Grid:
     """The cell grid of the Linkage Diagram (paper §4).
 
-    Cell ``(ix, iy)`` covers ``[ox + ix*cell, ox + (ix+1)*cell) × [oy + iy*cell, oy + (iy+1)*cell)``.
+    Cell ``(ix, iy)`` covers ``[ox + ix*cell, ox + (ix+1)*cell)`` ×
+    ``[oy + iy*cell, oy + (iy+1)*cell)``.
     """
 
     cell: float = 0.3
