@@ -285,14 +285,15 @@ def render(
                                                    "empty to skip it.")] = DEFAULT_LLS,
     with_topology: Annotated[bool, typer.Option(
         "--topology/--no-topology", help="Also draw Figures 9-12 of the topology stage.")]
-    = False,
+    = True,
 ) -> None:
     """PNG figures of the Linkage Diagram stage.
 
     Occupancy grid linear and log (Fig. 4), max link vote vs LL (Fig. 6),
-    the thresholded Linkage Diagram over the occupancy (Fig. 8); with
-    --topology also Figures 9-12. Source: --input FILE, or the current
-    epoch of the archive in the state directory.
+    the thresholded Linkage Diagram over the occupancy (Fig. 8), and the
+    topology stage's Figures 9-12 (skip them with --no-topology).
+    Source: --input FILE, or the current epoch of the archive in the state
+    directory.
 
     Example: treadmap render --input sightings.csv --out figures/
     """
