@@ -28,6 +28,7 @@ from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import duckdb
 import numba
@@ -435,6 +436,20 @@ def read_sightings(
 # Speed outliers
 
 
+def _track_arrays(
+    table: pa.Table,
+) -> tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]
+]:
+    """Person codes, times (s) and coordinates of a (person, t)-sorted table as numpy arrays."""
+    persons = pc.dictionary_encode(table["person"]).combine_chunks().indices
+    pid = np.asarray(persons.to_numpy(zero_copy_only=False), dtype=np.int64)
+    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
+    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
+    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    return pid, t, x, y
+
+
 @numba.njit(cache=True)
 def _outlier_kernel(
     pid: npt.NDArray[np.int64],
@@ -490,11 +505,7 @@ def speed_outliers(
     """
     if table.num_rows == 0:
         return np.zeros(0, dtype=np.bool_)
-    persons = pc.dictionary_encode(table["person"]).combine_chunks().indices
-    pid = np.asarray(persons.to_numpy(zero_copy_only=False), dtype=np.int64)
-    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
-    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
-    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    pid, t, x, y = _track_arrays(table)
     return np.asarray(_outlier_kernel(pid, t, x, y, float(max_speed), int(lookahead)))
 
 
@@ -536,11 +547,7 @@ def reflection_spikes(
     """
     if table.num_rows < 3 or spike_m <= 0:
         return np.zeros(table.num_rows, dtype=np.bool_)
-    persons = pc.dictionary_encode(table["person"]).combine_chunks().indices
-    pid = np.asarray(persons.to_numpy(zero_copy_only=False), dtype=np.int64)
-    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
-    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
-    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    pid, t, x, y = _track_arrays(table)
     return np.asarray(_spike_kernel(pid, t, x, y, float(spike_m), float(window_s)))
 
 
@@ -553,10 +560,7 @@ def implied_speed(table: pa.Table, *, max_gap_s: float = 10.0) -> float:
     """
     if table.num_rows < 2:
         return 0.0
-    person = pc.dictionary_encode(table["person"]).combine_chunks().indices.to_numpy()
-    t = np.asarray(pc.cast(table["t"], pa.int64()).to_numpy(), dtype=np.float64) / 1e6
-    x = np.asarray(table["x"].to_numpy(), dtype=np.float64)
-    y = np.asarray(table["y"].to_numpy(), dtype=np.float64)
+    person, t, x, y = _track_arrays(table)
     gaps = np.diff(t)
     ok = (person[1:] == person[:-1]) & (gaps > 0) & (gaps <= max_gap_s)
     if not ok.any():
@@ -705,81 +709,52 @@ def ingest_table(
         )
         good = good.take(order)
         raw_person = raw_person.take(order)
+        lim = settings.ingest
+
+        def refuse(
+            mask: npt.NDArray[np.bool_], reason: str, detail: Any, *, person: bool, at: bool
+        ) -> None:
+            """Move the rows of *mask* from *good* to the quarantine."""
+            nonlocal good, raw_person
+            flagged = good.filter(pa.array(mask)).to_pylist()
+            pids = raw_person.filter(pa.array(mask)).to_pylist()
+            for rec, pid in zip(flagged, pids, strict=True):
+                values = {"x": rec["x"], "y": rec["y"]}
+                if at:
+                    values = {"t": rec["t"].isoformat(), **values}
+                quarantine.append(
+                    {"row": rec["row"], "reason": reason, "person": pid if person else None,
+                     "detail": detail(rec), "values": json.dumps(values)}
+                )
+            keep = pa.array(~mask)
+            good, raw_person = good.filter(keep), raw_person.filter(keep)
+
         now_us = int(dt.datetime.now(dt.UTC).timestamp() * 1e6)
-        limit = now_us + int(settings.ingest.max_future_s * 1e6)
+        limit = now_us + int(lim.max_future_s * 1e6)
         future = np.asarray(pc.cast(good["t"], pa.int64()).to_numpy()) > limit
         speed = implied_speed(good.filter(pa.array(~future)))
-        if speed > settings.ingest.max_speed:
+        if speed > lim.max_speed:
             # The whole file is in another unit: refuse it rather than archive nonsense.
-            for rec in good.to_pylist():
-                quarantine.append(
-                    {
-                        "row": rec["row"],
-                        "reason": "wrong_unit",
-                        "person": None,
-                        "detail": f"median speed between consecutive sightings is {speed:.0f} "
-                        "m/s: coordinates look like millimetres or centimetres; convert them "
-                        "to metres or set [ingest] scale",
-                        "values": json.dumps({"x": rec["x"], "y": rec["y"]}),
-                    }
-                )
-            good = good.slice(0, 0)
-            raw_person = raw_person.slice(0, 0)
+            message = (
+                f"median speed between consecutive sightings is {speed:.0f} m/s: coordinates "
+                "look like millimetres or centimetres; convert them to metres or set [ingest] scale"
+            )
+            refuse(np.ones(good.num_rows, dtype=np.bool_), "wrong_unit", lambda _: message,
+                   person=False, at=False)
             future = future[:0]
         if future.any():
-            for rec in good.filter(pa.array(future)).to_pylist():
-                quarantine.append(
-                    {
-                        "row": rec["row"],
-                        "reason": "future_time",
-                        "person": None,
-                        "detail": f"t={rec['t'].isoformat()} is more than "
-                        f"{settings.ingest.max_future_s:g} s after the ingest clock",
-                        "values": json.dumps({"x": rec["x"], "y": rec["y"]}),
-                    }
-                )
-            good = good.filter(pa.array(~future))
-            raw_person = raw_person.filter(pa.array(~future))
-        bad = speed_outliers(good, max_speed=settings.ingest.max_speed)
+            refuse(future, "future_time",
+                   lambda r: f"t={r['t'].isoformat()} is more than {lim.max_future_s:g} s after "
+                   "the ingest clock", person=False, at=False)
+        bad = speed_outliers(good, max_speed=lim.max_speed)
         if bad.any():
-            flagged = good.filter(pa.array(bad))
-            for rec, pid in zip(
-                flagged.to_pylist(), raw_person.filter(pa.array(bad)).to_pylist(), strict=True
-            ):
-                quarantine.append(
-                    {
-                        "row": rec["row"],
-                        "reason": "speed_outlier",
-                        "person": pid,
-                        "detail": f"implies more than {settings.ingest.max_speed:g} m/s",
-                        "values": json.dumps(
-                            {"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]}
-                        ),
-                    }
-                )
-            good = good.filter(pa.array(~bad))
-            raw_person = raw_person.filter(pa.array(~bad))
-        spikes = reflection_spikes(
-            good, spike_m=settings.ingest.spike_m, window_s=settings.ingest.spike_window_s
-        )
+            refuse(bad, "speed_outlier", lambda _: f"implies more than {lim.max_speed:g} m/s",
+                   person=True, at=True)
+        spikes = reflection_spikes(good, spike_m=lim.spike_m, window_s=lim.spike_window_s)
         if spikes.any():
-            flagged = good.filter(pa.array(spikes))
-            for rec, pid in zip(
-                flagged.to_pylist(), raw_person.filter(pa.array(spikes)).to_pylist(), strict=True
-            ):
-                quarantine.append(
-                    {
-                        "row": rec["row"],
-                        "reason": "reflection_spike",
-                        "person": pid,
-                        "detail": f"{settings.ingest.spike_m:g} m out and back between two "
-                        "sightings",
-                        "values": json.dumps(
-                            {"t": rec["t"].isoformat(), "x": rec["x"], "y": rec["y"]}
-                        ),
-                    }
-                )
-            good = good.filter(pa.array(~spikes))
+            refuse(spikes, "reflection_spike",
+                   lambda _: f"{lim.spike_m:g} m out and back between two sightings",
+                   person=True, at=True)
     con = _connect()
     days: list[str] = []
     if good.num_rows:
