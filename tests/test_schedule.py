@@ -46,21 +46,20 @@ def _hold_lock_in_child(settings: Settings, *, seconds: float) -> subprocess.Pop
 
 def test_second_caller_is_told_who_holds_the_lock(tmp_path: Path) -> None:
     s = _settings(tmp_path)
-    child = _hold_lock_in_child(s, seconds=30)
-    try:
-        holder = schedule.lock_holder(s)
-        assert holder is not None and holder["pid"] == child.pid
-        who = rf"pid {child.pid} on .* running `treadmap refresh \(test child\)` since"
-        with pytest.raises(LockHeldError, match=who), schedule.refresh_lock(s, wait=False):
-            pass
-        t0 = time.monotonic()
-        with pytest.raises(LockHeldError, match="gave up after waiting 0.5 s"), \
-                schedule.refresh_lock(s, wait=True, timeout=0.5):
-            pass
-        assert time.monotonic() - t0 >= 0.45
-    finally:
-        child.kill()
-        child.wait()
+    with _hold_lock_in_child(s, seconds=30) as child:  # closes its stdout, waits
+        try:
+            holder = schedule.lock_holder(s)
+            assert holder is not None and holder["pid"] == child.pid
+            who = rf"pid {child.pid} on .* running `treadmap refresh \(test child\)` since"
+            with pytest.raises(LockHeldError, match=who), schedule.refresh_lock(s, wait=False):
+                pass
+            t0 = time.monotonic()
+            with pytest.raises(LockHeldError, match="gave up after waiting 0.5 s"), \
+                    schedule.refresh_lock(s, wait=True, timeout=0.5):
+                pass
+            assert time.monotonic() - t0 >= 0.45
+        finally:
+            child.kill()
     # killed holder (SIGKILL): the OS released the lock; the stale holder file is not a holder
     assert schedule.lock_holder(s) is None
     with schedule.refresh_lock(s, wait=False, command="me") as h:
@@ -71,14 +70,11 @@ def test_second_caller_is_told_who_holds_the_lock(tmp_path: Path) -> None:
 
 def test_waiting_caller_gets_the_lock_when_released(tmp_path: Path) -> None:
     s = _settings(tmp_path)
-    child = _hold_lock_in_child(s, seconds=0.8)
-    try:
+    with _hold_lock_in_child(s, seconds=0.8):
         t0 = time.monotonic()
         with schedule.refresh_lock(s, wait=True, timeout=20):
             waited = time.monotonic() - t0
         assert 0.2 < waited < 20
-    finally:
-        child.wait()
 
 
 def test_record_run_ok_failed_and_interrupted(tmp_path: Path) -> None:
@@ -168,11 +164,13 @@ def test_bad_cron_is_a_config_error() -> None:
 def test_scheduler_options_and_catch_up(tmp_path: Path) -> None:
     s = _settings(tmp_path, schedule_cron="0 2 * * *", schedule_misfire_grace_hours="48")
     calls: list[float] = []
+    before = dt.datetime.now(UTC)
     sched = schedule.build_scheduler(s, blocking=False, job=lambda: calls.append(1.0))
-    jobs = {j.id: j for j in sched.get_jobs()}
-    # no run recorded yet, and a 02:00 within the last 48 h was missed: catch up once now
-    assert set(jobs) == {"refresh", "refresh-now"}
-    j = jobs["refresh"]
+    # no run recorded yet, and a 02:00 within the last 48 h was missed: catch up once now, as
+    # the first run time of the one cron job
+    (j,) = sched.get_jobs()
+    assert j.id == "refresh"
+    assert before <= j.next_run_time <= dt.datetime.now(UTC)
     assert j.coalesce is True and j.max_instances == 1 and j.misfire_grace_time == 48 * 3600
     assert str(j.trigger.timezone) == "UTC"
     sched.start()
@@ -187,7 +185,28 @@ def test_scheduler_options_and_catch_up(tmp_path: Path) -> None:
     with schedule.record_run(s):
         pass
     sched = schedule.build_scheduler(s, blocking=False, job=lambda: None)
-    assert {j.id for j in sched.get_jobs()} == {"refresh"}
+    (j,) = sched.get_jobs()
+    assert j.id == "refresh" and not hasattr(j, "next_run_time")  # the cron trigger decides
+
+
+def test_stopping_right_after_a_run_now_raises_nothing_in_the_scheduler_thread(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run that ends at once, then shutdown() (the plugin's stop): no JobLookupError in the
+    scheduler's thread (a one-off "run now" job used to be removed while shutting down)."""
+    import threading
+
+    s = _settings(tmp_path)
+    errors: list[BaseException | None] = []
+    monkeypatch.setattr(threading, "excepthook", lambda a: errors.append(a.exc_value))
+    for _ in range(20):
+        ran = threading.Event()
+        sched = schedule.build_scheduler(s, blocking=False, job=ran.set, run_now=True,
+                                         catch_up=False)
+        sched.start()
+        assert ran.wait(10)
+        sched.shutdown(wait=True)
+    assert errors == []
 
 
 def test_serve_blocking_runs_now_and_stops(tmp_path: Path) -> None:

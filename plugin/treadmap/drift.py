@@ -402,26 +402,29 @@ def diff_epochs(
         return sorted((d for d in topo.doorways if s & set(d.connects)), key=lambda d: d.id)
 
     # ---- doorways: match by mapped spaces and midpoint distance --------------------------
-    explained_prev: set[str] = set()
-    explained_curr: set[str] = set()
-    inner_prev: dict[tuple[str, ...], list[str]] = {}
-    inner_curr: dict[tuple[str, ...], list[str]] = {}
-    for d in prev.doorways:
-        a, b = d.connects
-        if a in vanished or b in vanished:
-            explained_prev.add(d.id)
-        for ps, _cs in merged_groups:
-            if a in ps and b in ps:
-                explained_prev.add(d.id)
-                inner_prev.setdefault(tuple(ps), []).append(d.id)
-    for d in curr.doorways:
-        a, b = d.connects
-        if a in appeared or b in appeared:
-            explained_curr.add(d.id)
-        for ps, cs in split_groups:
-            if a in cs and b in cs:
-                explained_curr.add(d.id)
-                inner_curr.setdefault(tuple(ps), []).append(d.id)
+    def explained_by_spaces(
+        doors: Sequence[Doorway], lone: set[str], groups: Iterable[tuple[tuple[str, ...], Any]]
+    ) -> tuple[set[str], dict[tuple[str, ...], list[str]]]:
+        """The doorways a space event already explains: those of a *lone* (vanished or
+        appeared) space, and those inside a group's spaces (listed under the group's key)."""
+        explained: set[str] = set()
+        inner: dict[tuple[str, ...], list[str]] = {}
+        for d in doors:
+            a, b = d.connects
+            if a in lone or b in lone:
+                explained.add(d.id)
+            for key, inside in groups:
+                if a in inside and b in inside:
+                    explained.add(d.id)
+                    inner.setdefault(key, []).append(d.id)
+        return explained, inner
+
+    # a merge is explained on the previous side, a split on the current side; both are keyed
+    # by the previous spaces
+    explained_prev, inner_prev = explained_by_spaces(
+        prev.doorways, vanished, [(tuple(ps), ps) for ps, _cs in merged_groups])
+    explained_curr, inner_curr = explained_by_spaces(
+        curr.doorways, appeared, [(tuple(ps), cs) for ps, cs in split_groups])
 
     cand_p = [d for d in prev.doorways if d.id not in explained_prev]
     cand_c = [d for d in curr.doorways if d.id not in explained_curr]
@@ -485,30 +488,27 @@ def diff_epochs(
         ))
 
     # ---- doorway events -------------------------------------------------------------------
-    def door_names(topo_regions: Mapping[str, Region], d: Doorway) -> str:
-        names = [_name(topo_regions[s]) if s in topo_regions else s for s in d.connects]
-        return f"{names[0]} and {names[1]}"
+    def door_events(kind: EventType, doors: list[Doorway], matched: set[str],
+                    regions: Mapping[str, Region], epoch: str, message: str) -> None:
+        """One *kind* event per unmatched doorway of *epoch*; *message* has a ``{}`` for the
+        names of the two spaces the doorway connects."""
+        for d in sorted(doors, key=lambda d: d.id):
+            if d.id in matched:
+                continue
+            names = [_name(regions[s]) if s in regions else s for s in d.connects]
+            events.append(ChangeEvent(
+                kind, ce, pe,
+                (_door(d, epoch),) + tuple(_space(regions[s], epoch) for s in d.connects
+                                           if s in regions),
+                d.midpoint,
+                {"message": message.format(f"{names[0]} and {names[1]}"),
+                 "widthM": d.width_m, "connects": list(d.connects)},
+            ))
 
-    for d in sorted(cand_p, key=lambda d: d.id):
-        if d.id in matched_p:
-            continue
-        events.append(ChangeEvent(
-            "doorway_closed", ce, pe,
-            (_door(d, pe),) + tuple(_space(preg[s], pe) for s in d.connects if s in preg),
-            d.midpoint,
-            {"message": f"the doorway between {door_names(preg, d)} is no longer used",
-             "widthM": d.width_m, "connects": list(d.connects)},
-        ))
-    for d in sorted(cand_c, key=lambda d: d.id):
-        if d.id in matched_c:
-            continue
-        events.append(ChangeEvent(
-            "doorway_opened", ce, pe,
-            (_door(d, ce),) + tuple(_space(creg[s], ce) for s in d.connects if s in creg),
-            d.midpoint,
-            {"message": f"a new doorway between {door_names(creg, d)} is in use",
-             "widthM": d.width_m, "connects": list(d.connects)},
-        ))
+    door_events("doorway_closed", cand_p, matched_p, preg, pe,
+                "the doorway between {} is no longer used")
+    door_events("doorway_opened", cand_c, matched_c, creg, ce,
+                "a new doorway between {} is in use")
 
     # ---- objects --------------------------------------------------------------------------
     events.extend(_object_events(
@@ -566,20 +566,21 @@ def _object_events(
                 pairs.append((po[i], co[j], float(cost[i, j])))
                 paired_p.add(po[i].id)
                 paired_c.add(co[j].id)
-    for a in sorted(po, key=lambda o: o.id):
-        if a.id not in paired_p:
-            out.append(ChangeEvent(
-                "object_removed", ce, pe, (_obj(a, pe),), _centre(a.polygon),
-                {"message": f"the {a.kind} at {_fmt(_centre(a.polygon))} is gone",
-                 "kind": a.kind, "sizeM": list(a.size_m), "region": a.region},
-            ))
-    for b in sorted(co, key=lambda o: o.id):
-        if b.id not in paired_c:
-            out.append(ChangeEvent(
-                "object_appeared", ce, pe, (_obj(b, ce),), _centre(b.polygon),
-                {"message": f"a {b.kind} appeared at {_fmt(_centre(b.polygon))}",
-                 "kind": b.kind, "sizeM": list(b.size_m), "region": b.region},
-            ))
+    def unpaired(kind: EventType, objs: list[SpaceObject], paired: set[str], epoch: str,
+                 message: str) -> None:
+        """One *kind* event per object of *epoch* left unpaired; *message* is formatted with
+        the object's ``kind`` and position ``at``."""
+        for o in sorted(objs, key=lambda o: o.id):
+            if o.id not in paired:
+                at = _centre(o.polygon)
+                out.append(ChangeEvent(
+                    kind, ce, pe, (_obj(o, epoch),), at,
+                    {"message": message.format(kind=o.kind, at=_fmt(at)),
+                     "kind": o.kind, "sizeM": list(o.size_m), "region": o.region},
+                ))
+
+    unpaired("object_removed", po, paired_p, pe, "the {kind} at {at} is gone")
+    unpaired("object_appeared", co, paired_c, ce, "a {kind} appeared at {at}")
     for a, b, dist in sorted(pairs, key=lambda t: t[0].id):
         if dist > move_tolerance:
             out.append(ChangeEvent(
@@ -880,7 +881,7 @@ def graph_changes(session: Any, *, epoch: str | None = None) -> list[dict[str, A
 
 
 # --------------------------------------------------------------------------------------------
-# The refresh step (called from the pipeline's drift hook, see treadmap.schedule.guarded)
+# The refresh's drift step (treadmap.pipeline.detect_drift, deliver_alerts, graph_changes)
 # --------------------------------------------------------------------------------------------
 
 
@@ -933,37 +934,48 @@ def observe_epoch(settings: Any, con: Any, epoch: str) -> list[ChangeEvent]:
     return confirmed
 
 
-def _rows_to_events(rows: Iterable[Sequence[Any]]) -> list[tuple[str, ChangeEvent]]:
+#: The two hand-over steps of a stored change: (query of the changes not yet done, statement
+#: marking one done) in ``jobs/drift.sql``.
+_STEPS = {
+    "delivered": ("changes_undelivered", "changes_mark_delivered"),
+    "graphed": ("changes_ungraphed", "changes_mark_graphed"),
+}
+ChangeStep = Literal["delivered", "graphed"]
+
+
+def _not_yet(con: Any, step: ChangeStep) -> list[tuple[str, ChangeEvent]]:
+    """Stored changes whose *step* is not done yet, oldest first, with their ids."""
+    from treadmap.resources import statement
+
+    ensure_tables(con)
+    rows = con.execute(statement("drift", _STEPS[step][0])).fetchall()
     return [(str(r[0]), ChangeEvent.from_json(json.loads(r[1]))) for r in rows]
+
+
+def _mark(con: Any, step: ChangeStep, ids: Iterable[str]) -> None:
+    """Mark *step* done for the changes *ids*."""
+    from treadmap.resources import statement
+
+    sql = statement("drift", _STEPS[step][1])
+    for i in ids:
+        con.execute(sql, [i])
 
 
 def undelivered(con: Any) -> list[tuple[str, ChangeEvent]]:
     """Stored changes not yet handed to the alert sinks, oldest first, with their ids."""
-    from treadmap.resources import statement
-
-    ensure_tables(con)
-    return _rows_to_events(con.execute(statement("drift", "changes_undelivered")).fetchall())
+    return _not_yet(con, "delivered")
 
 
 def mark_delivered(con: Any, ids: Iterable[str]) -> None:
     """Mark changes as delivered to the sinks."""
-    from treadmap.resources import statement
-
-    for i in ids:
-        con.execute(statement("drift", "changes_mark_delivered"), [i])
+    _mark(con, "delivered", ids)
 
 
 def ungraphed(con: Any) -> list[tuple[str, ChangeEvent]]:
     """Stored changes not yet written to the graph, oldest first, with their ids."""
-    from treadmap.resources import statement
-
-    ensure_tables(con)
-    return _rows_to_events(con.execute(statement("drift", "changes_ungraphed")).fetchall())
+    return _not_yet(con, "graphed")
 
 
 def mark_graphed(con: Any, ids: Iterable[str]) -> None:
     """Mark changes as written to the graph."""
-    from treadmap.resources import statement
-
-    for i in ids:
-        con.execute(statement("drift", "changes_mark_graphed"), [i])
+    _mark(con, "graphed", ids)

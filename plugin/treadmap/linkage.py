@@ -484,49 +484,17 @@ def _kernel(
             zs[s] += zi
             iv[s, _ZCNT] += 1
         stats[0] += 1
-        if new_person:
-            at = ti
-            ax = xi
-            ay = yi
-            au = ui
-            av = vi
-            akx = cix
-            aky = ciy
-            pt = ti
-            px = xi
-            py = yi
-            pu = ui
-            pv = vi
-            pkx = cix
-            pky = ciy
+        # ---- the anchor rule (paper §4) ----
+        afresh = new_person
+        if not afresh and ti - at >= lt_us:
+            # the anchor is too old: the previous sighting becomes the anchor
+            at, ax, ay, au, av, akx, aky = pt, px, py, pu, pv, pkx, pky
+            afresh = ti - at >= lt_us  # still too old: a real gap
+        if afresh:  # a new person or a gap: a new segment starts at s, anchor and previous
+            at, ax, ay, au, av, akx, aky = ti, xi, yi, ui, vi, cix, ciy
+            pt, px, py, pu, pv, pkx, pky = ti, xi, yi, ui, vi, cix, ciy
             stats[2] += 1
             continue
-        # ---- the anchor rule (paper §4) ----
-        if ti - at >= lt_us:
-            at = pt
-            ax = px
-            ay = py
-            au = pu
-            av = pv
-            akx = pkx
-            aky = pky
-            if ti - at >= lt_us:  # a real gap: start afresh at s
-                at = ti
-                ax = xi
-                ay = yi
-                au = ui
-                av = vi
-                akx = cix
-                aky = ciy
-                pt = ti
-                px = xi
-                py = yi
-                pu = ui
-                pv = vi
-                pkx = cix
-                pky = ciy
-                stats[2] += 1
-                continue
         dx = xi - ax
         dy = yi - ay
         if math.sqrt(dx * dx + dy * dy) > ll:
@@ -570,20 +538,8 @@ def _kernel(
                     iv[es, _L_E + d] = pid
                     iv[es, _P_E + d] += 1
                     iv[es, _M_E + d] |= np.int64(1) << np.int64(pbit)
-            at = ti
-            ax = xi
-            ay = yi
-            au = ui
-            av = vi
-            akx = cix
-            aky = ciy
-        pt = ti
-        px = xi
-        py = yi
-        pu = ui
-        pv = vi
-        pkx = cix
-        pky = ciy
+            at, ax, ay, au, av, akx, aky = ti, xi, yi, ui, vi, cix, ciy
+        pt, px, py, pu, pv, pkx, pky = ti, xi, yi, ui, vi, cix, ciy
     carry_i[0] = active
     carry_i[1] = pid
     carry_i[2] = at

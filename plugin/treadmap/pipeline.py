@@ -1,5 +1,9 @@
 """The nightly job: archive → daily votes → epoch Linkage Diagram → topology → state → graph.
 
+:func:`refresh` runs it: lock, run record, votes, epoch, topology, drift, publish, alerts,
+retention, in that order, each step a function of this module (or of :mod:`treadmap.schedule`
+for the lock, the run record and retention).
+
 Daily votes are computed once per archive day file and kept as Parquet next to the archive
 (``<state>/votes/day=YYYY-MM-DD/{edges,cells}.parquet`` plus ``meta.json``); a day whose file
 changed (late data re-ingested) or whose linkage parameters changed is recomputed, and only
@@ -16,14 +20,17 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow.compute as pc
 
-from treadmap import ingest, state
+from treadmap import ingest, schedule, state
 from treadmap.config import Settings
 from treadmap.errors import ArchiveError, GraphError, InputError
 from treadmap.model import Topology
+
+if TYPE_CHECKING:
+    from treadmap.drift import ChangeEvent
 
 Progress = Callable[[str, int, int], None]
 
@@ -44,7 +51,7 @@ class RefreshResult:
     pending: list[str] = field(default_factory=list)
     digest: str | None = None
     changed: bool = False
-    changes: list[Any] = field(default_factory=list)  # drift hook: alerted ChangeEvents
+    changes: list[Any] = field(default_factory=list)  # ChangeEvents this epoch confirmed
 
 
 def votes_dir(state_dir: Path, day: str) -> Path:
@@ -181,7 +188,10 @@ def epoch_id(valid_from: str, valid_to: str) -> str:
 
 
 def build_epoch(settings: Settings, window: list[str]) -> Topology:
-    """Linkage Diagram of *window* (summed daily tables, thresholded) → topology."""
+    """Linkage Diagram of *window* (summed daily tables, thresholded) → topology.
+
+    The topology's ``meta`` names its epoch (``epoch``, ``valid_from``, ``valid_to``, ``days``).
+    """
     from treadmap import linkage, topology
 
     edge_files = [votes_dir(settings.state, d) / "edges.parquet" for d in window]
@@ -193,7 +203,16 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
         keep=settings.linkage.keep,
         min_persons=settings.privacy.min_persons,
     )
-    return topology.build_topology(ld, settings=settings.topology)
+    topo = topology.build_topology(ld, settings=settings.topology)
+    topo.meta.update(
+        {
+            "epoch": epoch_id(window[0], window[-1]),
+            "valid_from": window[0],
+            "valid_to": window[-1],
+            "days": len(window),
+        }
+    )
+    return topo
 
 
 def _apply_decisions(settings: Settings, topo: Topology) -> list[str]:
@@ -240,28 +259,14 @@ def publish_pending(settings: Settings, result: RefreshResult) -> None:
     result.published = True
 
 
-def refresh(
-    settings: Settings,
-    *,
-    until: str | None = None,
-    epoch_days: int | None = None,
-    publish: bool = True,
-    progress: Progress | None = None,
-) -> RefreshResult:
-    """Run the nightly job once (``treadmap refresh``).
+def select_window(settings: Settings, *, until: str | None, epoch_days: int | None) -> list[str]:
+    """The voted days of the epoch ending at *until* (see :func:`epoch_window`).
 
-    Parameters
-    ----------
-    until : str, optional
-        Last day (``YYYY-MM-DD``) of the epoch window; default the newest archived day.
-    epoch_days : int, optional
-        Window length W in days (default ``[linkage] epoch_days``, 27 as in the paper, §5).
-    publish : bool
-        Publish the epoch to the configured (or managed) Neo4j; ``False`` skips it.
+    Raises
+    ------
+    ArchiveError
+        No voted day falls in the window.
     """
-    result = RefreshResult()
-    days, sightings, problems = compute_daily_votes(settings, progress=progress)
-    result.days_processed, result.sightings, result.problems = days, sightings, problems
     window = epoch_window(
         vote_days(settings),
         until=until,
@@ -272,25 +277,24 @@ def refresh(
             f"no sightings archived in {settings.state} for the epoch window; "
             "ingest some with `treadmap ingest FILE`"
         )
-    if progress:
-        progress("topology", 0, 1)
-    topo = build_epoch(settings, window)
-    result.valid_from, result.valid_to = window[0], window[-1]
-    result.epoch = epoch_id(window[0], window[-1])
+    return window
+
+
+def store_epoch(
+    settings: Settings, topo: Topology, window: list[str], result: RefreshResult
+) -> str:
+    """Save *topo* as the epoch of *window* in the DuckDB state; from here it is current.
+
+    Fills the epoch fields of *result* (``epoch``, ``valid_from``, ``valid_to``,
+    ``days_in_epoch``, ``digest``, ``changed``, ``counts``) and returns the epoch id.
+    """
+    epoch = epoch_id(window[0], window[-1])
+    result.epoch, result.valid_from, result.valid_to = epoch, window[0], window[-1]
     result.days_in_epoch = window
-    topo.meta.update(
-        {
-            "epoch": result.epoch,
-            "valid_from": window[0],
-            "valid_to": window[-1],
-            "days": len(window),
-        }
-    )
-    result.problems.extend(_apply_decisions(settings, topo))
     with state.connect(settings.state) as con:
         before = {e.epoch: e.digest for e in state.epochs(con)}
         result.digest = state.save_epoch(
-            con, topo, epoch=result.epoch, valid_from=window[0], valid_to=window[-1]
+            con, topo, epoch=epoch, valid_from=window[0], valid_to=window[-1]
         )
     result.changed = before.get(result.epoch) != result.digest
     result.counts = {
@@ -299,17 +303,175 @@ def refresh(
         "objects": len(topo.objects),
         "waypoints": len(topo.waypoints),
     }
-    if progress:
-        progress("topology", 1, 1)
-    if publish:
-        publish_pending(settings, result)
+    return epoch
+
+
+def detect_drift(settings: Settings, epoch: str) -> list[ChangeEvent]:
+    """Diff the stored *epoch* against the hysteresis baseline; return the changes it confirms.
+
+    The confirmed changes are stored (undelivered, not yet in the graph) in the same DuckDB
+    transaction as the hysteresis state (:func:`treadmap.drift.observe_epoch`).
+    """
+    from treadmap import drift
+
+    with schedule._state_db(settings) as con:
+        return drift.observe_epoch(settings, con, epoch)
+
+
+def deliver_alerts(settings: Settings, result: RefreshResult) -> int:
+    """Hand every stored change not yet delivered to the ``[alerts]`` sinks; return how many.
+
+    That includes changes confirmed by an earlier run killed before delivering them. A failing
+    sink is reported in ``result.problems``.
+    """
+    from treadmap import alerts, drift
+
+    with schedule._state_db(settings) as con:
+        todo = drift.undelivered(con)
+    if not todo:
+        return 0
+    report = alerts.dispatch(settings, [e for _, e in todo])
+    result.problems.extend(f"alert sink {k} failed: {v}" for k, v in report.failed.items())
+    with schedule._state_db(settings) as con:
+        drift.mark_delivered(con, [i for i, _ in todo])
+    return len(todo)
+
+
+def alert_graph_unavailable(settings: Settings, result: RefreshResult) -> None:
+    """Raise the operational ``graph_unavailable`` alert for the epochs kept pending."""
+    from treadmap import alerts
+
+    event = alerts.operational_event(
+        "graph_unavailable", epoch=str(result.epoch),
+        message=f"the world model could not be updated; epoch(s) "
+                f"{', '.join(result.pending)} kept pending and published on the next run",
+        pending=list(result.pending))
+    alerts.dispatch(settings, [event])
+
+
+def graph_changes(settings: Settings, result: RefreshResult) -> int:
+    """Write the stored changes of published epochs that are not yet in the graph as
+    ``(:Change)`` nodes; return how many were written.
+
+    When the graph cannot take them they stay pending (reported in ``result.problems``) and the
+    next run writes them.
+    """
+    from treadmap import drift, world
+
+    with schedule._state_db(settings) as con:
+        todo = drift.ungraphed(con)
+        published = {e.epoch for e in state.epochs(con) if e.published}
+    todo = [(i, e) for i, e in todo if e.epoch in published]
+    if not todo:
+        return 0
+    try:
+        client = world.connect(settings)
+        try:
+            with client.session() as session:
+                written = drift.record_changes_in_graph(session, [e for _, e in todo])
+        finally:
+            client.close()
+    except GraphError as exc:
+        result.problems.append(f"change nodes kept pending: {exc}")
+        return 0
+    except Exception as exc:  # the driver's own errors (server went away mid-write)
+        if type(exc).__module__.split(".")[0] != "neo4j":
+            raise
+        result.problems.append(f"change nodes kept pending: {exc}")
+        return 0
+    ids = {drift.change_id(e): i for i, e in todo}
+    with schedule._state_db(settings) as con:
+        drift.mark_graphed(con, [ids[w] for w in written if w in ids])
+    return len(written)
+
+
+def _run_counts(result: RefreshResult, retired: schedule.RetentionReport) -> dict[str, int]:
+    """The counts recorded in the run's row: the epoch's, changes, pending, retired days."""
+    counts = dict(result.counts)
+    counts.update({"changes": len(result.changes), "pending": len(result.pending)})
+    if retired.deleted:
+        counts["retired_days"] = len(retired.deleted)
+    return counts
+
+
+def refresh(
+    settings: Settings,
+    *,
+    until: str | None = None,
+    epoch_days: int | None = None,
+    publish: bool = True,
+    progress: Progress | None = None,
+) -> RefreshResult:
+    """Run the nightly job once (``treadmap refresh``, the scheduler's subprocess, the plugin).
+
+    The whole job, in order:
+
+    1. hold the refresh lock ``<state>/refresh.lock`` (:func:`treadmap.schedule.refresh_lock`),
+       waiting up to ``[schedule] lock_timeout`` seconds for another holder (0: fail at once
+       naming the holder, negative: wait for ever) — a manual and a scheduled refresh never
+       overlap;
+    2. record the run in the ``runs`` table (:func:`treadmap.schedule.record_run`: ``ok``,
+       ``failed`` with the error, or left ``running`` by a killed process);
+    3. daily votes of the archive days that are new or changed (:func:`compute_daily_votes`);
+    4. the epoch window (:func:`select_window`), its Linkage Diagram and topology
+       (:func:`build_epoch`) with the operators' stored decisions re-applied (paper §5);
+    5. store the epoch in the DuckDB state (:func:`store_epoch`): it is current from here;
+    6. drift against the hysteresis baseline (:func:`detect_drift`);
+    7. publish the epochs not yet in the graph (:func:`publish_pending`; kept pending when Neo4j
+       is down);
+    8. deliver the undelivered changes to the alert sinks (:func:`deliver_alerts`);
+    9. with publishing: the ``graph_unavailable`` alert when epochs were kept pending
+       (:func:`alert_graph_unavailable`), else the ``(:Change)`` nodes (:func:`graph_changes`);
+    10. retention of old raw sightings (:func:`treadmap.schedule.apply_retention`).
+
+    Every step after 5 is idempotent and keeps its progress in the state, so a refresh killed
+    at any point is completed by the next one.
+
+    Parameters
+    ----------
+    until : str, optional
+        Last day (``YYYY-MM-DD``) of the epoch window; default the newest archived day.
+    epoch_days : int, optional
+        Window length W in days (default ``[linkage] epoch_days``, 27 as in the paper, §5).
+    publish : bool
+        Publish the epoch to the configured (or managed) Neo4j; ``False`` skips it.
+    progress : callable, optional
+        Called with (stage, done, total).
+
+    Raises
+    ------
+    LockHeldError
+        Another refresh holds the lock (named in the message) and the wait ran out.
+    ArchiveError
+        No sightings in the epoch window.
+    """
+    wait_s = settings.schedule.lock_timeout
+    with schedule.refresh_lock(settings, wait=wait_s != 0, timeout=wait_s), \
+            schedule.record_run(settings) as run:
+        days, sightings, problems = compute_daily_votes(settings, progress=progress)
+        result = RefreshResult(days_processed=days, sightings=sightings, problems=problems)
+        window = select_window(settings, until=until, epoch_days=epoch_days)
+        if progress:
+            progress("topology", 0, 1)
+        topo = build_epoch(settings, window)
+        result.problems.extend(_apply_decisions(settings, topo))
+        epoch = store_epoch(settings, topo, window, result)
+        if progress:
+            progress("topology", 1, 1)
+        run.update(days=result.days_processed, sightings=result.sightings, epoch=epoch,
+                   counts=result.counts)
+        result.changes = detect_drift(settings, epoch)
+        if publish:
+            publish_pending(settings, result)
+        deliver_alerts(settings, result)
+        if publish and result.pending:
+            alert_graph_unavailable(settings, result)
+        elif publish and result.published:
+            graph_changes(settings, result)
+        retired = schedule.apply_retention(settings)
+        run.update(counts=_run_counts(result, retired),
+                   note="; ".join(result.problems)[:2000] or None)
     return result
-
-
-# drift hook: refresh lock, `runs` record, drift → alerts → (:Change) nodes, retention
-from treadmap.schedule import guarded as _guarded  # noqa: E402  # drift hook
-
-refresh = _guarded(refresh)  # drift hook
 
 
 def load_topology(settings: Settings, epoch: str | None = None) -> Topology:

@@ -6,7 +6,8 @@
   raises :class:`~treadmap.errors.LockHeldError`. It is an OS lock (``flock``): a killed holder
   releases it with its last file descriptor.
 * :func:`record_run` — the ``runs`` table of the DuckDB state (``schemas/runs.sql``): start, end,
-  status, days processed, sightings, counts, error. The pipeline wraps its body in it.
+  status, days processed, sightings, counts, error. :func:`treadmap.pipeline.refresh` runs its
+  steps inside it, and inside the refresh lock.
 * :func:`serve` — an APScheduler 3 ``BlockingScheduler`` in UTC with a cron trigger
   (``[schedule] cron``, default nightly 02:00), ``misfire_grace_time`` of hours, ``coalesce`` and
   ``max_instances=1``. Each run is a subprocess (``python -m treadmap refresh``) so the
@@ -591,15 +592,17 @@ def build_scheduler(
     options = {"misfire_grace_time": grace, "coalesce": True, "max_instances": 1}
     sched = (BlockingScheduler if blocking else BackgroundScheduler)(
         timezone=UTC, job_defaults=options)
-    sched.add_job(fn, cron_trigger(settings), id="refresh", name="treadmap refresh",
-                  replace_existing=True, **options)
     now = dt.datetime.now(UTC)
     missed = missed_fire(settings, last_run=_last_start(settings), now=now) if catch_up else None
-    if run_now or missed is not None:
-        if missed is not None:
-            log.info("the refresh scheduled for %s was missed; running it now", missed)
-        sched.add_job(fn, "date", run_date=now, id="refresh-now", name="treadmap refresh (now)",
-                      **options)
+    if missed is not None:
+        log.info("the refresh scheduled for %s was missed; running it now", missed)
+    # "Run now" is the first run time of the one cron job, not a second one-off job: APScheduler
+    # removes a one-off job right after submitting it, and when that races a shutdown() (a run
+    # that ends at once, the plugin's stop) the removal fails with JobLookupError in the
+    # scheduler's thread.
+    first = {"next_run_time": now} if run_now or missed is not None else {}
+    sched.add_job(fn, cron_trigger(settings), id="refresh", name="treadmap refresh",
+                  replace_existing=True, **options, **first)
     return sched
 
 
@@ -643,12 +646,6 @@ def serve(
 
     def watcher() -> None:
         finished.wait()
-        # let the scheduler finish its bookkeeping of the job that just ran (a one-off job is
-        # removed after it was submitted) before stopping it
-        deadline = time.monotonic() + 5.0
-        while sched.get_job("refresh-now") is not None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(0.1)
         sched.shutdown(wait=False)
 
     if max_runs is not None:
@@ -667,108 +664,3 @@ def serve(
         for s, h in old.items():
             signal.signal(s, h)
     return done
-
-
-# --------------------------------------------------------------------------------------------
-# The refresh guard (the pipeline's drift hook)
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(slots=True)
-class AfterRefresh:
-    """What happened around one refresh: drift, alerts, graph, retention."""
-
-    changes: list[Any] = field(default_factory=list)
-    delivered: int = 0
-    graphed: int = 0
-    retention: RetentionReport | None = None
-    problems: list[str] = field(default_factory=list)
-
-
-def after_refresh(settings: Settings, result: Any, *, publish: bool) -> AfterRefresh:
-    """Drift → alerts → ``(:Change)`` nodes → retention, after the pipeline stored an epoch.
-
-    Every step is idempotent and its progress is recorded in the DuckDB state, so after a
-    refresh killed at any point the next run finishes what was left: changes confirmed but not
-    delivered are delivered, changes not in the graph are written once the epoch is published.
-    """
-    from treadmap import alerts, drift, state
-    from treadmap.errors import GraphError
-
-    out = AfterRefresh()
-    with _state_db(settings) as con:
-        if result.epoch is not None:
-            out.changes = drift.observe_epoch(settings, con, result.epoch)
-        todo = drift.undelivered(con)
-    if todo:
-        report = alerts.dispatch(settings, [e for _, e in todo])
-        out.delivered = len(todo)
-        out.problems.extend(f"alert sink {k} failed: {v}" for k, v in report.failed.items())
-        with _state_db(settings) as con:
-            drift.mark_delivered(con, [i for i, _ in todo])
-    if publish and getattr(result, "pending", None):
-        event = alerts.operational_event(
-            "graph_unavailable", epoch=str(result.epoch),
-            message=f"the world model could not be updated; epoch(s) "
-                    f"{', '.join(result.pending)} kept pending and published on the next run",
-            pending=list(result.pending))
-        alerts.dispatch(settings, [event])
-    elif publish and getattr(result, "published", False):
-        with _state_db(settings) as con:
-            todo = drift.ungraphed(con)
-            published = {e.epoch for e in state.epochs(con) if e.published}
-        todo = [(i, e) for i, e in todo if e.epoch in published]
-        if todo:
-            from treadmap import world
-
-            try:
-                client = world.connect(settings)
-                try:
-                    with client.session() as session:
-                        written = drift.record_changes_in_graph(session, [e for _, e in todo])
-                finally:
-                    client.close()
-            except GraphError as exc:
-                out.problems.append(f"change nodes kept pending: {exc}")
-            except Exception as exc:  # the driver's own errors (server went away mid-write)
-                if type(exc).__module__.split(".")[0] != "neo4j":
-                    raise
-                out.problems.append(f"change nodes kept pending: {exc}")
-            else:
-                ids = {drift.change_id(e): i for i, e in todo}
-                with _state_db(settings) as con:
-                    drift.mark_graphed(con, [ids[w] for w in written if w in ids])
-                out.graphed = len(written)
-    out.retention = apply_retention(settings)
-    return out
-
-
-def guarded(refresh: Callable[..., Any]) -> Callable[..., Any]:
-    """Wrap ``pipeline.refresh``: refresh lock, ``runs`` record, drift, alerts, retention.
-
-    The pipeline rebinds ``refresh = guarded(refresh)`` (its drift hook), so the CLI
-    ``treadmap refresh``, the scheduler's subprocess and the plugin all hold the same lock
-    (waiting ``[schedule] lock_timeout`` seconds for another holder) and are all recorded.
-    """
-    import functools
-
-    @functools.wraps(refresh)
-    def wrapper(settings: Settings, **options: Any) -> Any:
-        wait_s = settings.schedule.lock_timeout
-        with refresh_lock(settings, wait=wait_s != 0, timeout=wait_s), \
-                record_run(settings) as run:
-            result = refresh(settings, **options)
-            run.update(days=result.days_processed, sightings=result.sightings,
-                       epoch=result.epoch, counts=result.counts)
-            extra = after_refresh(settings, result, publish=options.get("publish", True))
-            result.problems.extend(extra.problems)
-            counts = dict(result.counts)
-            counts.update({"changes": len(extra.changes), "pending": len(result.pending)})
-            if extra.retention is not None and extra.retention.deleted:
-                counts["retired_days"] = len(extra.retention.deleted)
-            run.update(counts=counts, note="; ".join(result.problems)[:2000] or None)
-            result.changes = extra.changes
-        return result
-
-    wrapper.__wrapped_by_treadmap__ = True  # type: ignore[attr-defined]
-    return wrapper

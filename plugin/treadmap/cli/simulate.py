@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -27,6 +27,23 @@ def _parse_start(value: str) -> dt.datetime:
     return start.astimezone(dt.UTC)
 
 
+#: Help of the ``--sensor-*`` options, one per field of :class:`treadmap.simulate.SensorModel`.
+_SENSOR_HELP = {
+    "--sensor-rate": "Sightings per second per person.",
+    "--sensor-jitter": "Interval jitter (fraction).",
+    "--sensor-error": "95 %% horizontal error radius, metres.",
+    "--sensor-outliers": "Share of reflection outliers.",
+    "--sensor-gaps": "Obstruction gaps per person-hour.",
+    "--sensor-dead-walls": "Share of near-wall space that is dead.",
+    "--sensor-dead-doors": "Share of doorways that are dead spots.",
+}
+
+
+def _sensor_option(flag: str) -> Any:
+    """The ``typer.Option`` of sensor-model option *flag*, with its help from the table above."""
+    return typer.Option(flag, help=_SENSOR_HELP[flag])
+
+
 def simulate_cmd(
     floorplan: Annotated[
         Path, typer.Option("--floorplan", help="Floor-plan PNG (furnished or not).")
@@ -43,27 +60,13 @@ def simulate_cmd(
         str, typer.Option("--start", help="Start of day 0, ISO-8601 with zone.")
     ] = "2026-01-05T08:00Z",
     resolution: Annotated[float, typer.Option("--resolution", help="Metres per pixel.")] = 0.05,
-    sensor_rate: Annotated[
-        float, typer.Option("--sensor-rate", help="Sightings per second per person.")
-    ] = 1.0,
-    sensor_jitter: Annotated[
-        float, typer.Option("--sensor-jitter", help="Interval jitter (fraction).")
-    ] = 0.2,
-    sensor_error: Annotated[
-        float, typer.Option("--sensor-error", help="95 %% horizontal error radius, metres.")
-    ] = 0.03,
-    sensor_outliers: Annotated[
-        float, typer.Option("--sensor-outliers", help="Share of reflection outliers.")
-    ] = 0.002,
-    sensor_gaps: Annotated[
-        float, typer.Option("--sensor-gaps", help="Obstruction gaps per person-hour.")
-    ] = 6.0,
-    sensor_dead_walls: Annotated[
-        float, typer.Option("--sensor-dead-walls", help="Share of near-wall space that is dead.")
-    ] = 0.25,
-    sensor_dead_doors: Annotated[
-        float, typer.Option("--sensor-dead-doors", help="Share of doorways that are dead spots.")
-    ] = 0.25,
+    sensor_rate: Annotated[float, _sensor_option("--sensor-rate")] = 1.0,
+    sensor_jitter: Annotated[float, _sensor_option("--sensor-jitter")] = 0.2,
+    sensor_error: Annotated[float, _sensor_option("--sensor-error")] = 0.03,
+    sensor_outliers: Annotated[float, _sensor_option("--sensor-outliers")] = 0.002,
+    sensor_gaps: Annotated[float, _sensor_option("--sensor-gaps")] = 6.0,
+    sensor_dead_walls: Annotated[float, _sensor_option("--sensor-dead-walls")] = 0.25,
+    sensor_dead_doors: Annotated[float, _sensor_option("--sensor-dead-doors")] = 0.25,
     model: Annotated[
         str, typer.Option("--model", help="JuPedSim model: cfsm, avm, sfm or gcfm.")
     ] = "cfsm",

@@ -19,6 +19,9 @@ from treadmap.errors import GraphError, InputError
 console = Console()
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Machine-readable JSON output.")]
+FromSpace = Annotated[str, typer.Argument(help="From space: label or id.")]
+ToSpace = Annotated[str, typer.Argument(help="To space: label or id.")]
+DoorwayArg = Annotated[str, typer.Argument(help="Doorway id.")]
 
 
 def _settings(ctx: typer.Context) -> Any:
@@ -142,12 +145,8 @@ def _client(ctx: typer.Context) -> Any:
 
 
 @ask_app.command("reach")
-def ask_reach(
-    ctx: typer.Context,
-    source: Annotated[str, typer.Argument(help="From space: label or id.")],
-    target: Annotated[str, typer.Argument(help="To space: label or id.")],
-    as_json: JsonOpt = False,
-) -> None:
+def ask_reach(ctx: typer.Context, source: FromSpace, target: ToSpace,
+              as_json: JsonOpt = False) -> None:
     """Can one get from one space to another? Prints the path of spaces and doorways.
 
     Example: treadmap ask reach "Kitchen" "Room 12" --json
@@ -190,12 +189,8 @@ def ask_where(
 
 
 @ask_app.command("route")
-def ask_route(
-    ctx: typer.Context,
-    source: Annotated[str, typer.Argument(help="From space: label or id.")],
-    target: Annotated[str, typer.Argument(help="To space: label or id.")],
-    as_json: JsonOpt = False,
-) -> None:
+def ask_route(ctx: typer.Context, source: FromSpace, target: ToSpace,
+              as_json: JsonOpt = False) -> None:
     """The backbone route (waypoints, length) from one space to another (paper §5).
 
     Example: treadmap ask route Kitchen "Room 12"
@@ -383,34 +378,28 @@ door_app = typer.Typer(
 )
 
 
-@door_app.command("confirm")
-def door_confirm(
-    ctx: typer.Context,
-    doorway: Annotated[str, typer.Argument(help="Doorway id.")],
-    as_json: JsonOpt = False,
-) -> None:
-    """Confirm a doorway (confidence 1.0 from now on).
+def _door_command(*, confirm: bool, doc: str) -> Any:
+    """The ``treadmap door confirm|reject`` command (*doc* is its help text)."""
+
+    def command(ctx: typer.Context, doorway: DoorwayArg, as_json: JsonOpt = False) -> None:
+        from treadmap import operators
+
+        _decide(ctx, lambda t: operators.door_decision(t, doorway, confirm=confirm), as_json)
+
+    command.__doc__ = doc
+    return command
+
+
+door_confirm = door_app.command("confirm")(_door_command(confirm=True, doc="""
+    Confirm a doorway (confidence 1.0 from now on).
 
     Example: treadmap door confirm d3
-    """
-    from treadmap import operators
-
-    _decide(ctx, lambda t: operators.door_decision(t, doorway, confirm=True), as_json)
-
-
-@door_app.command("reject")
-def door_reject(
-    ctx: typer.Context,
-    doorway: Annotated[str, typer.Argument(help="Doorway id.")],
-    as_json: JsonOpt = False,
-) -> None:
-    """Reject a doorway: it is removed from the model, so no route goes through it.
+    """))
+door_reject = door_app.command("reject")(_door_command(confirm=False, doc="""
+    Reject a doorway: it is removed from the model, so no route goes through it.
 
     Example: treadmap door reject d3
-    """
-    from treadmap import operators
-
-    _decide(ctx, lambda t: operators.door_decision(t, doorway, confirm=False), as_json)
+    """))
 
 
 def decisions_cmd(
