@@ -274,7 +274,9 @@ def pair_doors(
     A room entered through two doors hangs off the rest by two paths — a 2-edge cut of the
     refined skeleton graph. Every pair of edges whose removal cuts off a room-like part (as in
     :func:`bridge_doors`, holding at most *max_side_frac* of all lanes) gives two doorways;
-    smaller rooms are taken first and a lane belongs to one room only.
+    smaller rooms are taken first and a lane belongs to one room only. A side whose lanes stay
+    within half of *min_extent* of the way from one opening to the other is a stretch of
+    corridor between two junctions, not a room.
     """
     from treadmap.topology.graph import refine
 
@@ -333,9 +335,14 @@ def pair_doors(
                 side.add(d["side"])
             if side.length > max_side_frac * total.length:
                 continue
-            if (side.extent(res) >= min_extent and side.length >= min_extent
+            if not (side.extent(res) >= min_extent and side.length >= min_extent
                     and side.dwell >= min_dwell_share * dwell_per_m * side.length):
-                found.append((side.length, e1, e2, frozenset(side_nodes)))
+                continue
+            # a corridor between two junctions is cut off by two edges too, but all its lanes
+            # run from one opening to the other: a room extends beyond the way through it
+            if _reach_beyond_way_through(simple, side_nodes, e1, e2, nx_) * res < min_extent / 2:
+                continue
+            found.append((side.length, e1, e2, frozenset(side_nodes)))
     found.sort(key=lambda t: (t[0], t[1], t[2]))
     taken: set[int] = set()
     out: list[CriticalPoint] = []
@@ -360,6 +367,33 @@ def pair_doors(
         out += pair
     out.sort(key=lambda c: c.p)
     return out
+
+
+def _reach_beyond_way_through(g: nx.Graph, nodes: set[int] | frozenset[int],
+                              e1: tuple[int, int], e2: tuple[int, int], nx_: int) -> float:
+    """How far (pixels) the lanes of *nodes* reach from the way between openings *e1*, *e2*.
+
+    The way through is the shortest lane path inside the side between the inner ends of the
+    two cut edges; a corridor stretch between two junctions stays within its width of it, a
+    room reaches out to desks and seats."""
+    ins = [e[0] if e[0] in nodes else e[1] for e in (e1, e2)]
+    sub = g.subgraph(nodes)
+    pix = [np.asarray(d["pixels"]) for _, _, d in sub.edges(data=True)]
+    if not pix:
+        return 0.0
+    allp = np.unique(np.concatenate(pix))
+    if ins[0] == ins[1] or not nx.has_path(sub, ins[0], ins[1]):
+        way = np.asarray([ins[0]], dtype=np.int64)
+    else:
+        path = nx.dijkstra_path(sub, ins[0], ins[1], weight="length")
+        way = np.unique(np.concatenate(
+            [np.asarray(sub.edges[u, v]["pixels"]) for u, v in zip(path, path[1:], strict=False)]))
+    from scipy.spatial import cKDTree
+
+    wj, wi = np.divmod(way, nx_)
+    aj, ai = np.divmod(allp, nx_)
+    d, _ = cKDTree(np.column_stack([wj, wi])).query(np.column_stack([aj, ai]))
+    return float(np.max(d))
 
 
 def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,

@@ -52,6 +52,9 @@ _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 DEFAULT_DOOR_RATIO = 1.5
 #: Movement mode: a region spanning less than this is a fragment of a room, not a room.
 MIN_ROOM_EXTENT_M = 2.0
+#: Movement mode: the smallest thing people walk around (a table, Fig. 12); smaller holes in
+#: linked space are gaps between lanes.
+MIN_OBJECT_AREA_M2 = 0.5
 #: Regions longer than this many widths (area / width²) are corridors.
 CORRIDOR_ELONGATION = 4.0
 
@@ -121,6 +124,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         pts += [c for c in pair_doors(g, skel, space)
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
                        for o in pts)]
+        # people squeeze through a door: the lanes across it are no wider than the door
+        pts = [c for c in pts if c.width <= door_width]
         labels, cuts = cut_regions(space, pts)
         part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area)
         known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
@@ -144,15 +149,15 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             part.room_of[part.room_of == drop] = keep
             extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
         _absorb_fragments(part, space.res, extent)
+        _one_door_per_opening(part, space, door_width=door_width)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
                                      max_clearance=door_width / 2), space.res)
         labels, cuts = cut_regions(space, pts)
         part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
                       min_room_area=min_room_area)
-    # in linked space small holes are gaps between lanes; an object people walk around (a
-    # table, Fig. 12) is at least half a square metre
-    objs = find_objects(space, part.rooms, min_area_m2=0.5 if mode == "movement" else 0.1)
+    objs = find_objects(space, part.rooms,
+                        min_area_m2=MIN_OBJECT_AREA_M2 if mode == "movement" else 0.1)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
@@ -192,6 +197,30 @@ def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> 
         extent[target] = max(extent.get(target, 0.0), extent.pop(lb))
     part.doors = [k for k in part.doors
                   if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
+
+
+def _one_door_per_opening(part: Partition, space: Space, *, door_width: float) -> None:
+    """Keep one doorway per opening: doorways joining the same two regions closer than a door
+    width are one door found twice (a bridge and a dead-spot gap, or two parallel lanes through
+    it); the one carrying most traffic stays."""
+    flow = space.flow if space.flow is not None else np.zeros(space.shape)
+    by_pair: dict[tuple[int, int], list[int]] = {}
+    for k in part.doors:
+        c = part.cuts[k]
+        ra, rb = int(part.room_of[c.a]), int(part.room_of[c.b])
+        by_pair.setdefault((min(ra, rb), max(ra, rb)), []).append(k)
+    keep: list[int] = []
+    for pair in sorted(by_pair):
+        ks = sorted(by_pair[pair], key=lambda k: (-float(flow[part.cuts[k].point.p]),
+                                                  part.cuts[k].point.p))
+        chosen: list[int] = []
+        for k in ks:
+            p = part.cuts[k].point.p
+            if all(np.hypot(p[0] - part.cuts[o].point.p[0], p[1] - part.cuts[o].point.p[1])
+                   * space.res >= door_width for o in chosen):
+                chosen.append(k)
+        keep += chosen
+    part.doors = sorted(keep)
 
 
 def space_sub(space: Space, box: tuple[slice, slice]) -> Space:
