@@ -8,13 +8,18 @@ end at the same line.  A clearance-minimum method cannot see these, since the fr
 narrow there.  This module adds them, in the spirit of the concave-vertex cuts of dual-space
 decomposition (DuDe, Liu & Latecki) and the wall-end reasoning of MAORIS (Mielle et al. 2018):
 
-1. **Wall ends.**  An obstacle pixel with at least five free 8-neighbours is a convex obstacle
-   corner (a reflex vertex of free space).  It is a *wall end* when the obstacle within a small
-   radius is elongated (principal-axis ratio) — the end of a wall, not a bump or a room corner;
-   its direction ``u`` points from the end into the wall.
+1. **Wall ends.**  The end points of the obstacle skeleton (the medial axis of the walls, thinned
+   within ``WALL_BAND_M`` of free space) whose branch runs straight for at least ``MIN_WALL_M``
+   — the end of a wall, not a jag of a scanned wall or a room corner — and whose wall has free
+   space on both faces (a wall keeps two spaces apart; the face of a solid block does not).
+   The branch's principal axis gives the direction ``u`` from the end into the wall; the end's
+   pixel is the wall's tip.  (Judging elongation from the obstacle pixels within a fixed radius
+   of a convex corner was dropped: walls as thick as a third of that radius never passed.)
 2. **Candidate cuts** continue each wall end's wall (along ``-u``) across the opening, in a
    straight free line, to the first obstacle within ``MAX_CUT_M``: a wide gap in a wall, or the
-   open front of a cubicle whose front wall stops short of its neighbour's side wall.
+   open front of a cubicle whose front wall stops short of its neighbour's side wall.  A cut
+   beside which the space is no wider than the cut on either side (``WIDENING``) is dropped: it
+   crosses a corridor rather than closing a gap in a wall.
 3. **Acceptance.**  All candidates are drawn at once; the pieces are merged back across every cut
    that does not separate two rooms — a piece smaller than a room (``min_room_area``) or a cut
    long relative to the smaller piece (``L² > SHORT_CUT · area``) — worst first.  A cut that
@@ -34,24 +39,42 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
 from skimage.draw import line as draw_line
+from skimage.morphology import skeletonize
 
 from treadmap.topology.critical import CriticalPoint
-from treadmap.topology.regions import Cut, Partition
+from treadmap.topology.pipeline import DEFAULT_DOOR_RATIO
+from treadmap.topology.regions import Cut, Partition, _Union
 from treadmap.topology.space import Space
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
-#: Radius (metres) of the neighbourhood that gives a wall end its direction.
+#: A wall end's skeleton branch runs at least this far (metres) from the end: shorter ones are
+#: the jags of a scanned wall.  It also gives the wall end its direction.
 WALL_RADIUS_M = 0.5
-#: A wall end's obstacle neighbourhood is at least this elongated (eigenvalue ratio).
-WALL_ELONGATION = 3.0
+#: Walls up to twice this thick (metres) are thinned exactly.
+WALL_BAND_M = 0.5
+#: Shortest wall branch (metres): shorter skeleton spurs are jags of a scanned wall.
+MIN_WALL_M = 0.3
+#: A wall end's branch is straight: its points lie within this many pixels (std) of a line.
+STRAIGHT_PX = 1.0
+_OFFS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 #: Longest wall-continuation cut considered (metres): an opening, not a hall.
 MAX_CUT_M = 4.0
 #: A cut of length L is short relative to a part of area A when L² <= SHORT_CUT * A.
 SHORT_CUT = 2.0
 #: Pixels at each end of a cut that may touch the wall (the corner of a thick wall end).
 _END_SKIP = 3
+#: Beside a wall-continuation cut, one side is this many times wider than the cut (the
+#: bottleneck ratio of :data:`treadmap.topology.pipeline.DEFAULT_DOOR_RATIO`).
+WIDENING = DEFAULT_DOOR_RATIO
+#: Offsets (metres) from a cut at which the width beside it is measured.
+SIDE_OFFSETS_M = (0.3, 0.6, 0.9)
+#: Pixels sampled on each side of a cut to read the regions it separates.
+SIDE_REACH_PX = 7
 #: Shortest cut (metres): narrower gaps are cracks, not openings.
 MIN_CUT_M = 0.5
+
+
+_Pix = tuple[int, int]
 
 
 @dataclass(slots=True, frozen=True)
@@ -65,45 +88,107 @@ class WallEnd:
     ui: float
 
 
-def obstacle_corners(free: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
-    """Convex obstacle corners: obstacle pixels with at least five free 8-neighbours."""
-    nfree = ndi.convolve(free.astype(np.int16), np.ones((3, 3), np.int16), mode="constant",
-                         cval=0)
-    return ~free & (nfree >= 5)
+def _two_sided(obst: npt.NDArray[np.bool_], end: _Pix, u: tuple[float, float], length: int, *,
+               reach: float) -> bool:
+    """Whether the wall running from *end* along *u* has free space on both faces.
+
+    A wall separates two spaces; continuing it across an opening keeps them apart.  The face
+    of a solid block (free space on one side only) separates nothing: its continuation would
+    cut across whatever passes the block's corner.  Sampled across the wall at points along
+    its first *length* pixels; free within *reach* pixels on each side at most of them.
+    """
+    ny, nx_ = obst.shape
+    nj, ni = -u[1], u[0]
+    hits = 0
+    samples = range(max(1, length // 4), length + 1, max(1, length // 4))
+    for t in samples:
+        cj, ci = end[0] + t * u[0], end[1] + t * u[1]
+        ok = True
+        for sgn in (1.0, -1.0):
+            found = False
+            r = 0.5
+            while r <= reach:
+                jj, ii = int(round(cj + sgn * r * nj)), int(round(ci + sgn * r * ni))
+                if not (0 <= jj < ny and 0 <= ii < nx_):
+                    break
+                if not obst[jj, ii]:
+                    found = True
+                    break
+                r += 0.5
+            ok &= found
+        hits += ok
+    return 2 * hits > len(samples)
 
 
 def wall_ends(free: npt.NDArray[np.bool_], res: float) -> list[WallEnd]:
-    """Wall ends of the obstacle raster (see module docstring, step 1)."""
-    obst = ~free
-    cand = obstacle_corners(free)
-    js, is_ = np.nonzero(cand)
-    r = max(2, int(round(WALL_RADIUS_M / res)))
-    oj, oi = np.mgrid[-r:r + 1, -r:r + 1]
-    disc = (oj * oj + oi * oi) <= r * r
-    padded = np.pad(obst, r, constant_values=False)
+    """Wall ends of the obstacle raster (see module docstring, step 1).
+
+    The end points of the obstacle skeleton (the medial axis of the walls) whose branch runs
+    straight for at least ``WALL_RADIUS_M``; the end's pixel is the wall's tip, found by
+    walking on from the skeleton end, out of the wall, along the branch direction.
+    """
+    obst = np.pad(~free, 1, constant_values=True)
+    # thin only the walls: obstacle within WALL_BAND_M of free space (the outside of a building
+    # is one huge obstacle whose thinning would take seconds and has no wall ends)
+    band = obst & (ndi.distance_transform_edt(obst) <= WALL_BAND_M / res)
+    sk = skeletonize(band)
+    sk[0, :] = sk[-1, :] = False
+    sk[:, 0] = sk[:, -1] = False
+    nb = ndi.convolve(sk.astype(np.int16), np.ones((3, 3), np.int16), mode="constant",
+                      cval=0) - sk
+    steps = max(3, int(round(WALL_RADIUS_M / res)))
+    ny, nx_ = obst.shape
     out: list[WallEnd] = []
-    for j, i in zip(js.tolist(), is_.tolist(), strict=True):
-        win = padded[j:j + 2 * r + 1, i:i + 2 * r + 1] & disc
-        vj = oj[win].astype(np.float64)
-        vi = oi[win].astype(np.float64)
-        if len(vj) < r:
+    js, is_ = np.nonzero(sk & (nb == 1))
+    for j0, i0 in zip(js.tolist(), is_.tolist(), strict=True):
+        path = [(j0, i0)]
+        prev: tuple[int, int] | None = None
+        cur = (j0, i0)
+        while len(path) <= steps:
+            nxt = [(cur[0] + dj, cur[1] + di) for dj, di in _OFFS
+                   if sk[cur[0] + dj, cur[1] + di] and (cur[0] + dj, cur[1] + di) != prev
+                   and (cur[0] + dj, cur[1] + di) not in path]
+            if len(nxt) != 1 or nb[nxt[0]] > 2:
+                break
+            prev, cur = cur, nxt[0]
+            path.append(cur)
+        if (len(path) - 1) * res < MIN_WALL_M:
+            continue  # a spur of a jagged wall, not a wall
+        # direction: principal axis of the branch, leaving out its end (a skeleton bends into
+        # the corners of a square wall end); a branch bending into another wall is cut short
+        skip = max(1, int(round(0.1 / res)))
+        while True:
+            pts = np.asarray(path[skip:], dtype=np.float64)
+            cj, ci = pts.mean(axis=0)
+            w, v = np.linalg.eigh(np.cov(pts.T))
+            if w[0] <= STRAIGHT_PX * STRAIGHT_PX or (len(path) - 2) * res < MIN_WALL_M:
+                break
+            path = path[:-1]
+        if w[0] > STRAIGHT_PX * STRAIGHT_PX:
+            continue  # bent: a corner, not the end of a straight wall
+        uj, ui = float(v[0, 1]), float(v[1, 1])
+        if uj * (cj - j0) + ui * (ci - i0) < 0:
+            uj, ui = -uj, -ui
+        # the line through the branch, at the end
+        s0 = uj * (j0 - cj) + ui * (i0 - ci)
+        j0f, i0f = cj + s0 * uj, ci + s0 * ui
+        j0, i0 = int(round(j0f)), int(round(i0f))
+        if not (0 <= j0 < ny and 0 <= i0 < nx_) or not obst[j0, i0]:
             continue
-        mj, mi = vj.mean(), vi.mean()
-        cov = np.cov(np.vstack([vj, vi]))
-        w, v = np.linalg.eigh(cov)
-        if w[1] < WALL_ELONGATION * max(w[0], 0.0):
-            continue
-        aj, ai = float(v[0, 1]), float(v[1, 1])
-        if aj * mj + ai * mi < 0:
-            aj, ai = -aj, -ai
-        # the end of the wall: the obstacle lies on one side along the axis
-        if aj * mj + ai * mi < 0.25 * r:
-            continue
-        out.append(WallEnd(j=j, i=i, uj=aj, ui=ai))
+        if not _two_sided(obst, (j0, i0), (uj, ui), steps, reach=2.0 * WALL_BAND_M / res):
+            continue  # the face of a solid block: no spaces on both sides to keep apart
+        t = 0.0
+        tip = (j0, i0)
+        while True:  # from the skeleton end out to the tip of the wall
+            jj, ii = int(round(j0 - (t + 0.5) * uj)), int(round(i0 - (t + 0.5) * ui))
+            if not (0 <= jj < ny and 0 <= ii < nx_) or not obst[jj, ii]:
+                break
+            tip = (jj, ii)
+            t += 0.5
+        tj, ti = tip[0] - 1, tip[1] - 1
+        if 0 <= tj < free.shape[0] and 0 <= ti < free.shape[1]:
+            out.append(WallEnd(j=tj, i=ti, uj=uj, ui=ui))
     return out
-
-
-_Pix = tuple[int, int]
 
 
 def _line_inner(a: _Pix, b: _Pix) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
@@ -127,6 +212,56 @@ def _ray(free: npt.NDArray[np.bool_], e: WallEnd, max_px: float) -> _Pix | None:
     return None
 
 
+def chord(free: npt.NDArray[np.bool_], j: float, i: float, dj: float, di: float,
+           limit: float) -> float:
+    """Free run (pixels) through ``(j, i)`` along ``±(dj, di)``, each way at most *limit*."""
+    ny, nx_ = free.shape
+    total = 0.0
+    for sgn in (1.0, -1.0):
+        t = 0.0
+        while t < limit:
+            jj, ii = int(round(j + sgn * (t + 0.5) * dj)), int(round(i + sgn * (t + 0.5) * di))
+            if not (0 <= jj < ny and 0 <= ii < nx_) or not free[jj, ii]:
+                break
+            t += 0.5
+        total += t
+    return total
+
+
+def side_chords(free: npt.NDArray[np.bool_], a: _Pix, b: _Pix,
+                offsets_px: list[float]) -> tuple[list[float], list[float]]:
+    """Chords of free space parallel to cut a–b, through points *offsets_px* off its middle on
+    each side (pixels; each chord clipped at ``WIDENING`` times the cut's length each way)."""
+    dj, di = float(b[0] - a[0]), float(b[1] - a[1])
+    length = float(np.hypot(dj, di))
+    if length == 0:
+        return [], []
+    dj, di = dj / length, di / length
+    mj, mi = 0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])
+    limit = WIDENING * length
+    out: tuple[list[float], list[float]] = ([], [])
+    for side, sgn in zip(out, (1.0, -1.0), strict=True):
+        for off in offsets_px:
+            side.append(chord(free, mj + sgn * di * off, mi - sgn * dj * off, dj, di, limit))
+    return out
+
+
+def _widens(free: npt.NDArray[np.bool_], a: _Pix, b: _Pix, res: float) -> bool:
+    """Whether the space beside cut a–b is wider, along the cut, than the cut on either side.
+
+    Beside a gap in a wall, or the open front of an alcove, the room runs on past the cut's
+    ends; across a corridor, the corridor is as wide beside the cut as at it — the cut is a
+    cross-section of one passage, not a boundary.  On each side the narrowest of the chords
+    parallel to the cut (``SIDE_OFFSETS_M`` away) is compared with the cut; one side must be
+    ``WIDENING`` times longer.
+    """
+    length = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+    if length == 0:
+        return False
+    sides = side_chords(free, a, b, [off / res for off in SIDE_OFFSETS_M])
+    return any(min(side) >= WIDENING * length for side in sides)
+
+
 def _candidates(free: npt.NDArray[np.bool_], ends: list[WallEnd],
                 res: float) -> list[tuple[float, _Pix, _Pix]]:
     """Candidate cuts (length in pixels, end a, end b), shortest first (module docstring, 2)."""
@@ -140,6 +275,8 @@ def _candidates(free: npt.NDArray[np.bool_], ends: list[WallEnd],
         rr, cc = _line_inner(a, b)
         if len(rr) == 0 or not free[rr, cc].all():
             return
+        if not _widens(free, a, b, res):
+            return
         lo, hi = min(a, b), max(a, b)
         out.add((d, lo, hi))
 
@@ -148,23 +285,6 @@ def _candidates(free: npt.NDArray[np.bool_], ends: list[WallEnd],
         if h is not None:
             add((e.j, e.i), h)
     return sorted(out)
-
-
-class _Union:
-    def __init__(self, n: int) -> None:
-        self.parent = list(range(n))
-
-    def find(self, a: int) -> int:
-        while self.parent[a] != a:
-            self.parent[a] = self.parent[self.parent[a]]
-            a = self.parent[a]
-        return a
-
-    def union(self, a: int, b: int) -> int:
-        ra, rb = self.find(a), self.find(b)
-        lo, hi = min(ra, rb), max(ra, rb)
-        self.parent[hi] = lo
-        return lo
 
 
 def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partition:
@@ -220,7 +340,7 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
         mid = ((a[0] + b[0]) // 2, (a[1] + b[1]) // 2)
         cp = CriticalPoint(p=mid, q1=a, q2=b, clearance=length / 2, width=length,
                            prominence=0.0, edge=(-1, -1, -1))
-        sides = _sides(pieces, cp)
+        sides = region_sides(pieces, cp)
         if sides is None or parent_room[sides[0]] != parent_room[sides[1]]:
             continue
         links.append((length, sides[0], sides[1], a, b))
@@ -259,33 +379,51 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
     new = lut[merged]
     if len(uniq) == len(np.unique(rooms[rooms > 0])):
         return part
-    cuts: list[Cut] = []
-    for k in part.doors:
-        c = part.cuts[k]
-        sides = _sides(new, c.point)
-        if sides is None:
-            continue
-        cuts.append(Cut(point=c.point, a=sides[0], b=sides[1], flow=c.flow, door=True,
-                        confidence=c.confidence))
     kept: list[tuple[int, int]] = []
+    extra: list[CriticalPoint] = []
     for length, _pa, _pb, a, b in sorted(links, key=lambda t: (t[0], t[3], t[4])):
         mid = ((a[0] + b[0]) // 2, (a[1] + b[1]) // 2)
         if any(np.hypot(mid[0] - m[0], mid[1] - m[1]) * res < 0.5 for m in kept):
             continue
-        cp = CriticalPoint(p=mid, q1=a, q2=b, clearance=length / 2, width=length,
-                           prominence=0.0, edge=(-1, -1, -1))
-        sides = _sides(new, cp)
+        kept.append(mid)
+        extra.append(CriticalPoint(p=mid, q1=a, q2=b, clearance=length / 2, width=length,
+                                   prominence=0.0, edge=(-1, -1, -1)))
+    return repartition(part, new, extra)
+
+
+def repartition(part: Partition, new: npt.NDArray[np.int32],
+                extra: list[CriticalPoint]) -> Partition:
+    """A :class:`Partition` whose regions (and candidates) are the labels *new*.
+
+    The doorways of *part* are kept where they still separate two regions (their sides re-read
+    on *new*); every line of *extra* separating two regions becomes a doorway too.
+    """
+    cuts: list[Cut] = []
+    for k in part.doors:
+        c = part.cuts[k]
+        sides = region_sides(new, c.point)
         if sides is None:
             continue
-        kept.append(mid)
+        cuts.append(Cut(point=c.point, a=sides[0], b=sides[1], flow=c.flow, door=True,
+                        confidence=c.confidence))
+    for cp in extra:
+        sides = region_sides(new, cp)
+        if sides is None:
+            continue
         cuts.append(Cut(point=cp, a=sides[0], b=sides[1], door=True, confidence=0.5))
     n_lab = int(new.max()) + 1
     return Partition(candidates=new, rooms=new, cuts=cuts, doors=list(range(len(cuts))),
                      room_of=np.arange(n_lab, dtype=np.int32))
 
 
-def _sides(rooms: npt.NDArray[np.int32], c: CriticalPoint) -> tuple[int, int] | None:
-    """The two region labels on either side of critical line *c* (sampled along its normal)."""
+def region_sides(rooms: npt.NDArray[np.int32], c: CriticalPoint) -> tuple[int, int] | None:
+    """The two region labels on either side of critical line *c*, or None if it separates none.
+
+    Sampled along the line's normal through its middle, out to ``SIDE_REACH_PX`` on each side:
+    the labels met there, in order.  When regions are relabelled (pieces merged, slivers
+    given to a neighbour), the boundary may have shifted a pixel or two off the line; the two
+    regions it separates are then still the first and the last label met across it.
+    """
     dj = c.q2[0] - c.q1[0]
     di = c.q2[1] - c.q1[1]
     n = float(np.hypot(dj, di))
@@ -293,16 +431,12 @@ def _sides(rooms: npt.NDArray[np.int32], c: CriticalPoint) -> tuple[int, int] | 
         return None
     nj, ni = -di / n, dj / n
     shape = rooms.shape
-    sides = []
-    for sgn in (1.0, -1.0):
-        found = 0
-        for step in range(1, 8):
-            jj = int(round(c.p[0] + sgn * nj * step))
-            ii = int(round(c.p[1] + sgn * ni * step))
-            if 0 <= jj < shape[0] and 0 <= ii < shape[1] and rooms[jj, ii] > 0:
-                found = int(rooms[jj, ii])
-                break
-        sides.append(found)
-    if sides[0] and sides[1] and sides[0] != sides[1]:
-        return min(sides), max(sides)
-    return None
+    met: list[int] = []
+    for step in range(-SIDE_REACH_PX, SIDE_REACH_PX + 1):
+        jj = int(round(c.p[0] + nj * step))
+        ii = int(round(c.p[1] + ni * step))
+        if 0 <= jj < shape[0] and 0 <= ii < shape[1] and rooms[jj, ii] > 0:
+            met.append(int(rooms[jj, ii]))
+    if len(met) < 2 or met[0] == met[-1]:
+        return None
+    return min(met[0], met[-1]), max(met[0], met[-1])
