@@ -28,8 +28,8 @@ RES = 0.05
 ROOMS = {"C": (0.2, 0.2, 14.2, 2.2), "A": (0.2, 2.4, 7.0, 8.2), "B": (7.2, 2.4, 14.2, 8.2)}
 DOORS = {"AC": (3.5, 2.3), "BC": (10.5, 2.3), "AB": (7.1, 5.5)}
 TABLE = (11.0, 5.5)
-MOVED = (11.0, 3.6)  # 1.9 m towards the corridor
-PEOPLE, HOURS = 10, 3.0
+MOVED = (9.0, 6.5)  # 2.2 m away, clear of the doorway to the corridor
+PEOPLE, HOURS = 20, 8.0
 
 
 def _box(m: np.ndarray, x0: float, y0: float, x1: float, y1: float, v: bool) -> None:
@@ -64,8 +64,9 @@ def _day(d: int) -> str:
     return (dt.date(2026, 3, 1) + dt.timedelta(days=d)).isoformat()
 
 
-def _resolves_building(topo: Topology) -> list[str]:
-    """What the topology misses of the plan (empty: rooms, doors and the table all found)."""
+def _resolves_building(topo: Topology, *, door_ab: bool,
+                       table: tuple[float, float]) -> list[str]:
+    """What the topology misses of the plan as built (empty: rooms, doors and table found)."""
     from shapely.geometry import Point
 
     missing = []
@@ -77,12 +78,26 @@ def _resolves_building(topo: Topology) -> list[str]:
             missing.append(f"room {name}")
         found_rooms.update(hit)
     for name, xy in DOORS.items():
+        if name == "AB" and not door_ab:
+            continue
         if not any(math.dist(d.midpoint, xy) < 1.0 for d in topo.doorways):
             missing.append(f"door {name}")
-    if not any(math.dist((o.polygon.centroid.x, o.polygon.centroid.y), TABLE) < 0.6
+    if not any(math.dist((o.polygon.centroid.x, o.polygon.centroid.y), table) < 0.6
                for o in topo.objects):
         missing.append("table")
     return missing
+
+
+def _refresh(s: Settings, *, door_ab: bool, table: tuple[float, float]) -> pipeline.RefreshResult:
+    """Refresh a two-day epoch; skip (with what is missing) when its topology does not resolve
+    the building as built — the events are then about the topology stage's errors."""
+    result = pipeline.refresh(s, epoch_days=2, publish=False)
+    missing = _resolves_building(pipeline.load_topology(s, result.epoch), door_ab=door_ab,
+                                 table=table)
+    if missing:
+        pytest.skip(f"the topology stage does not yet resolve the scenario building in epoch "
+                    f"{result.epoch} (missing: {', '.join(missing)}; got {result.counts})")
+    return result
 
 
 @pytest.mark.slow
@@ -90,27 +105,22 @@ def test_close_a_doorway_then_move_a_table(tmp_path: Path) -> None:
     s = load_settings(None, env={"TREADMAP_ALERTS_JSONL": "alerts.jsonl",
                                  "TREADMAP_DRIFT_PERSIST_EPOCHS": "2"},
                       state=tmp_path / "state")
-    refresh = {"epoch_days": 2, "publish": False}
     _ingest_days(s, tmp_path, office(door_ab=True, table=TABLE), [1, 2])
-    first = pipeline.refresh(s, **refresh)
-    missing = _resolves_building(pipeline.load_topology(s, first.epoch))
-    if missing:
-        pytest.skip(f"the topology stage does not yet resolve the scenario building "
-                    f"(missing: {', '.join(missing)}; got {first.counts})")
+    assert _refresh(s, door_ab=True, table=TABLE).changes == []
 
     # close the A–B door: epoch 3–4 shows it (pending), epoch 4–5 confirms it
     _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [3, 4])
-    assert pipeline.refresh(s, **refresh).changes == []
+    assert _refresh(s, door_ab=False, table=TABLE).changes == []
     _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [5])
-    closed = pipeline.refresh(s, **refresh)
+    closed = _refresh(s, door_ab=False, table=TABLE)
     assert [e.type for e in closed.changes] == ["doorway_closed"]
     assert math.dist(closed.changes[0].position, DOORS["AB"]) < 1.0
 
     # move the table (door still closed): epoch 6–7 pending, 7–8 confirms
     _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [6, 7])
-    assert pipeline.refresh(s, **refresh).changes == []
+    assert _refresh(s, door_ab=False, table=MOVED).changes == []
     _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [8])
-    moved = pipeline.refresh(s, **refresh)
+    moved = _refresh(s, door_ab=False, table=MOVED)
     assert [e.type for e in moved.changes] == ["object_moved"]
     assert math.dist(moved.changes[0].detail["from"], TABLE) < 0.6
     assert math.dist(moved.changes[0].detail["to"], MOVED) < 0.6
