@@ -43,7 +43,7 @@ from skimage.morphology import skeletonize
 
 from treadmap.topology.critical import CriticalPoint
 from treadmap.topology.pipeline import DEFAULT_DOOR_RATIO
-from treadmap.topology.regions import Cut, Partition, _Union
+from treadmap.topology.regions import Cut, Partition, UnionFind
 from treadmap.topology.space import Space
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
@@ -344,7 +344,7 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
         if sides is None or parent_room[sides[0]] != parent_room[sides[1]]:
             continue
         links.append((length, sides[0], sides[1], a, b))
-    uf = _Union(npc)
+    uf = UnionFind(npc)
     r_area = area.copy()
     while True:
         worst: tuple[float, int, int] | None = None

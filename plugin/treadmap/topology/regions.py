@@ -107,7 +107,10 @@ def cut_regions(space: Space,
     return lab.astype(np.int32), cuts
 
 
-class _Union:
+class UnionFind:
+    """Disjoint sets over ``0 .. n-1`` (path halving); the root of a union is its smaller
+    label, so merges are deterministic."""
+
     def __init__(self, n: int) -> None:
         self.parent = list(range(n))
 
@@ -140,7 +143,7 @@ def decide(
     area = np.bincount(labels.ravel(), minlength=n).astype(np.float64) * px_area
     maxc = np.zeros(n)
     np.maximum.at(maxc, labels.ravel(), skel.clearance.ravel())
-    uf = _Union(n)
+    uf = UnionFind(n)
     r_area = area.copy()
     r_maxc = maxc.copy()
 
