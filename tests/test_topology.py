@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import networkx as nx
 import numpy as np
 import pyarrow as pa
@@ -21,6 +23,7 @@ from treadmap.topology import (
     shortest_cell_route,
 )
 from treadmap.topology.graph import prune, refine, simplify, skeleton_graph
+from treadmap.topology.objects import find_objects
 from treadmap.topology.skeleton import skeleton_of
 from treadmap.topology.space import Space
 
@@ -357,3 +360,24 @@ def test_movement_space_keeps_every_seen_and_linked_cell() -> None:
     assert loose.free.shape == strict.free.shape
     # on this walk, single sightings and weak links only add free space
     assert int(loose.free.sum()) >= int(strict.free.sum())
+
+
+def test_table_is_where_people_sit_not_where_most_lanes_are() -> None:
+    # a 1 m × 0.6 m obstacle in a 4 m × 3 m room; every free pixel has one standing sighting
+    # (1.2 m) except two seats beside it where people sat for an hour (0.85 m, 3600 each)
+    free = np.ones((30, 40), dtype=bool)
+    free[12:18, 15:25] = False
+    z = np.full(free.shape, 1.2)
+    dwell = np.ones(free.shape)
+    for j, i in ((11, 20), (18, 20)):
+        z[j, i] = 0.85
+        dwell[j, i] = 3600.0
+    rooms = free.astype(np.int32)
+    space = Space(free=free, res=0.1, dwell=dwell, z=z)
+    [table] = find_objects(space, rooms, min_area_m2=0.1)
+    assert table.kind == "table" and table.mean_height_m is not None
+    assert table.mean_height_m < 0.9
+    # the same lanes with nobody seated: an obstacle people walk around
+    [thing] = find_objects(replace(space, z=np.full(free.shape, 1.2), dwell=np.ones(free.shape)),
+                           rooms, min_area_m2=0.1)
+    assert thing.kind == "obstacle"

@@ -108,9 +108,13 @@ def find_objects(
         if space.z is not None:
             near = ndi.binary_dilation(sub, iterations=band) & ~sub
             z = space.z[j0:j1, i0:i1][near]
-            z = z[np.isfinite(z)]
-            if len(z):
-                height = float(np.mean(z))
+            ok = np.isfinite(z)
+            w = (space.dwell[j0:j1, i0:i1][near][ok] if space.dwell is not None
+                 else np.ones(int(ok.sum())))
+            if ok.any() and float(w.sum()) > 0:
+                # every sighting counts once: people seated at a table for an hour outweigh
+                # the passers-by on the lanes around it
+                height = float(np.average(z[ok], weights=w))
         kind = "table" if height is not None and height < SEATED_BELOW_M else "obstacle"
         c = rect.centroid
         out.append(FoundObject(polygon=rect, centre=(float(c.x), float(c.y)), size_m=size,
