@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage as ndi
 
 from treadmap.model import LinkageDiagram
 from treadmap.topology.critical import CriticalPoint, _second_obstacle
@@ -77,6 +78,13 @@ def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
                  jmax=int(js.max()), imin=int(is_.min()), imax=int(is_.max()))
 
 
+def _lane_dwell(space: Space) -> npt.NDArray[np.float64]:
+    """Sightings near each pixel (flat): dwell spread over a 0.6 m box so lanes collect it."""
+    assert space.dwell is not None
+    size = 2 * max(1, int(round(0.6 / space.res))) + 1
+    return np.asarray(ndi.uniform_filter(space.dwell, size=size), dtype=np.float64).ravel()
+
+
 def bridge_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
@@ -86,11 +94,7 @@ def bridge_doors(
         return []
     ny, nx_ = space.shape
     res = space.res
-    # sightings near each skeleton pixel: dwell spread over a small disk so lanes collect it
-    from scipy import ndimage as ndi
-
-    spread = ndi.uniform_filter(space.dwell, size=2 * max(1, int(round(0.6 / res))) + 1) * 1.0
-    dw = spread.ravel()
+    dw = _lane_dwell(space)
     simple = nx.Graph()
     multi: set[tuple[int, int]] = set()
     for u, v, d in g.edges(data=True):
@@ -218,8 +222,6 @@ def gap_doors(
     """
     if space.links is None:
         return []
-    from scipy import ndimage as ndi
-
     bridge = space.links & ~space.free
     if not bridge.any():
         return []
@@ -282,12 +284,9 @@ def pair_doors(
 
     if g.number_of_edges() == 0 or space.dwell is None:
         return []
-    from scipy import ndimage as ndi
-
     res = space.res
     nx_ = space.shape[1]
-    spread = ndi.uniform_filter(space.dwell, size=2 * max(1, int(round(0.6 / res))) + 1)
-    dw = spread.ravel()
+    dw = _lane_dwell(space)
     h = refine(g)
     simple = nx.Graph()
     for u, v, d in sorted(h.edges(data=True), key=lambda e: (e[0], e[1], e[2]["length"])):

@@ -136,18 +136,14 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             if small:
                 # a fragment of a room cut off by a dead spot, not a room behind a door
                 keep, drop = (b, a) if a in small else (a, b)
-                part.rooms[part.rooms == drop] = keep
-                part.room_of[part.room_of == drop] = keep
-                extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
+                _merge_region(part, keep, drop, extent)
                 continue
             part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
             part.doors.append(len(part.cuts) - 1)
         # regions touching along well over a door's width are one room split at a lane branch
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
         for keep, drop in wide:
-            part.rooms[part.rooms == drop] = keep
-            part.room_of[part.room_of == drop] = keep
-            extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
+            _merge_region(part, keep, drop, extent)
         _absorb_fragments(part, space.res, extent)
         _one_door_per_opening(part, space, door_width=door_width)
     else:
@@ -173,6 +169,26 @@ def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
     return out
 
 
+def _merge_region(part: Partition, keep: int, drop: int, extent: dict[int, float]) -> None:
+    """Relabel region *drop* as *keep* (pixels and candidate map); *keep* spans the larger
+    of the two extents."""
+    part.rooms[part.rooms == drop] = keep
+    part.room_of[part.room_of == drop] = keep
+    extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
+
+
+def _unique_id(prefix: str, x: float, y: float, used: set[str]) -> str:
+    """:func:`stable_id` of *x*, *y*, suffixed ``.2``, ``.3`` … while taken in *used*
+    (two features within half a metre); the id returned is added to *used*."""
+    base = stable_id(prefix, x, y)
+    uid, n = base, 1
+    while uid in used:
+        n += 1
+        uid = f"{base}.{n}"
+    used.add(uid)
+    return uid
+
+
 def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> None:
     """Give regions spanning less than a room to the nearest region (within a room's span).
 
@@ -191,10 +207,7 @@ def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> 
         if dist.flat[k] * res > MIN_ROOM_EXTENT_M:
             continue
         j, i = divmod(k, rooms.shape[1])
-        target = int(rooms[idx[0, j, i], idx[1, j, i]])
-        rooms[mask] = target
-        part.room_of[part.room_of == lb] = target
-        extent[target] = max(extent.get(target, 0.0), extent.pop(lb))
+        _merge_region(part, int(rooms[idx[0, j, i], idx[1, j, i]]), lb, extent)
     part.doors = [k for k in part.doors
                   if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
 
@@ -255,12 +268,7 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         rep = int(flat[np.lexsort((flat, -c))[0]])
         rj, ri = divmod(rep, mask.shape[1])
         x, y = _xy(space, (rj + box[0].start, ri + box[1].start))
-        rid = stable_id("R", x, y)
-        k = 1
-        while rid in used:
-            k += 1
-            rid = f"{stable_id('R', x, y)}.{k}"
-        used.add(rid)
+        rid = _unique_id("R", x, y, used)
         id_of[lb] = rid
         poly = mask_polygon(mask, sub)
         area = float(mask.sum() * space.res * space.res)
@@ -284,23 +292,13 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
             continue
         q1, q2 = _xy(space, p.q1), _xy(space, p.q2)
         mid = _xy(space, p.p)
-        did = stable_id("D", *mid)
-        n = 1
-        while did in seen:
-            n += 1
-            did = f"{stable_id('D', *mid)}.{n}"
-        seen.add(did)
+        did = _unique_id("D", *mid, seen)
         doorways.append(Doorway(id=did, line=LineString([q1, mid, q2]), width_m=p.width,
                                 clearance_m=p.clearance, connects=(min(a, b), max(a, b)),
                                 confidence=cut.confidence, flow=cut.flow))
     objects: list[SpaceObject] = []
     for o in res.objects:
-        oid = stable_id("O", *o.centre)
-        n = 1
-        while oid in seen:  # two objects within half a metre: keep ids unique
-            n += 1
-            oid = f"{stable_id('O', *o.centre)}.{n}"
-        seen.add(oid)
+        oid = _unique_id("O", *o.centre, seen)
         objects.append(SpaceObject(id=oid, polygon=o.polygon, kind=o.kind, size_m=o.size_m,
                                    orientation_deg=o.orientation_deg,
                                    region=id_of.get(o.room_label), mean_height_m=o.mean_height_m))
