@@ -314,7 +314,7 @@ def detect_drift(settings: Settings, epoch: str) -> list[ChangeEvent]:
     """
     from treadmap import drift
 
-    with schedule._state_db(settings) as con:
+    with state.connect(settings.state) as con:
         return drift.observe_epoch(settings, con, epoch)
 
 
@@ -326,13 +326,13 @@ def deliver_alerts(settings: Settings, result: RefreshResult) -> int:
     """
     from treadmap import alerts, drift
 
-    with schedule._state_db(settings) as con:
+    with state.connect(settings.state) as con:
         todo = drift.undelivered(con)
     if not todo:
         return 0
     report = alerts.dispatch(settings, [e for _, e in todo])
     result.problems.extend(f"alert sink {k} failed: {v}" for k, v in report.failed.items())
-    with schedule._state_db(settings) as con:
+    with state.connect(settings.state) as con:
         drift.mark_delivered(con, [i for i, _ in todo])
     return len(todo)
 
@@ -358,7 +358,7 @@ def graph_changes(settings: Settings, result: RefreshResult) -> int:
     """
     from treadmap import drift, world
 
-    with schedule._state_db(settings) as con:
+    with state.connect(settings.state) as con:
         todo = drift.ungraphed(con)
         published = {e.epoch for e in state.epochs(con) if e.published}
     todo = [(i, e) for i, e in todo if e.epoch in published]
@@ -380,7 +380,7 @@ def graph_changes(settings: Settings, result: RefreshResult) -> int:
         result.problems.append(f"change nodes kept pending: {exc}")
         return 0
     ids = {drift.change_id(e): i for i, e in todo}
-    with schedule._state_db(settings) as con:
+    with state.connect(settings.state) as con:
         drift.mark_graphed(con, [ids[w] for w in written if w in ids])
     return len(written)
 

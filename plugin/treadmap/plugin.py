@@ -127,13 +127,13 @@ class TreadmapPlugin:
         """Stored changes recorded since the first subscription; ``None`` while a refresh holds
         the refresh lock (the epoch state is not opened under a running refresh)."""
         from treadmap import drift, resources, state
-        from treadmap.schedule import _state_db, lock_holder
+        from treadmap.schedule import lock_holder
 
         if not state.db_path(self.settings.state).exists():
             return []
         if lock_holder(self.settings) is not None:
             return None
-        with _state_db(self.settings) as con:
+        with state.connect(self.settings.state) as con:
             drift.ensure_tables(con)
             rows = con.execute(resources.statement("drift", "changes_all")).fetchall()
         since = self._since

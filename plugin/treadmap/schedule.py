@@ -41,7 +41,7 @@ from typing import Any
 import filelock
 
 from treadmap.config import Settings
-from treadmap.errors import ArchiveError, ConfigError, LockHeldError
+from treadmap.errors import ConfigError, LockHeldError
 
 log = logging.getLogger("treadmap.schedule")
 
@@ -176,7 +176,8 @@ def refresh_lock(
 
 def _retrying(open_: Callable[[], Any], *, attempts: int) -> tuple[ExitStack, Any]:
     """Enter the connection context *open_* returns, retrying on DuckDB's cross-process file
-    lock (one writing process at a time) with back-off."""
+    lock (one writing process at a time) with back-off. (The epoch state's
+    :func:`treadmap.state.connect` waits for that lock itself.)"""
     import duckdb
 
     delay = 0.05
@@ -184,24 +185,13 @@ def _retrying(open_: Callable[[], Any], *, attempts: int) -> tuple[ExitStack, An
         stack = ExitStack()
         try:
             return stack, stack.enter_context(open_())
-        except (ArchiveError, duckdb.IOException) as exc:
+        except duckdb.IOException as exc:
             stack.close()
             if "lock" not in str(exc).lower() or i == attempts - 1:
                 raise
         time.sleep(delay)
         delay = min(delay * 1.5, 0.5)
     raise AssertionError("unreachable")
-
-
-@contextmanager
-def _state_db(settings: Settings, *, attempts: int = 60) -> Iterator[Any]:
-    """A connection to the DuckDB state (``<state>/treadmap.duckdb``), retrying while another
-    process has the file open."""
-    from treadmap import state
-
-    stack, con = _retrying(lambda: state.connect(settings.state), attempts=attempts)
-    with stack:
-        yield con
 
 
 def runs_db_path(settings: Settings) -> Path:

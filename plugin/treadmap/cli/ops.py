@@ -81,7 +81,7 @@ def status(
     epochs: list[state.EpochRecord] = []
     if holder is None and state.db_path(settings.state).exists():
         # never open the epoch state while a refresh writes it (DuckDB: one writing process)
-        with schedule._state_db(settings) as con:
+        with state.connect(settings.state) as con:
             epochs = state.epochs(con)
     current = epochs[-1] if epochs else None
     nxt = schedule.next_fire(settings)
