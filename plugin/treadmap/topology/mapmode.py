@@ -42,6 +42,7 @@ from treadmap.topology.pipeline import (
     DEFAULT_DOOR_RATIO,
     TopologyResult,
     drop_specks,
+    space_sub,
     to_topology,
 )
 from treadmap.topology.regions import Partition, cut_regions, decide
@@ -61,8 +62,8 @@ def crop_to_free(space: Space, *, margin_m: float) -> Space:
     ny, nx_ = space.shape
     j0, j1 = max(int(js.min()) - m, 0), min(int(js.max()) + m + 1, ny)
     i0, i1 = max(int(is_.min()) - m, 0), min(int(is_.max()) + m + 1, nx_)
-    return Space(free=np.ascontiguousarray(space.free[j0:j1, i0:i1]), res=space.res,
-                 x0=space.x0 + i0 * space.res, y0=space.y0 + j0 * space.res)
+    sub = space_sub(space, (slice(j0, j1), slice(i0, i1)))
+    return replace(sub, free=np.ascontiguousarray(sub.free))
 
 
 def passable(free: npt.NDArray[np.bool_], res: float, *,
