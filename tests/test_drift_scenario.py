@@ -53,8 +53,9 @@ def office(*, door_ab: bool, table: tuple[float, float]) -> FloorPlan:
 def _ingest_days(settings: Settings, tmp: Path, plan: FloorPlan, days: list[int]) -> None:
     for d in days:
         start = dt.datetime(2026, 3, 1, 8, tzinfo=dt.UTC) + dt.timedelta(days=d)
+        # one staff in one building: desks, entrance and dead spots stay; the days differ
         table = simulate.simulate(plan, truth=None, people=PEOPLE, hours=HOURS, days=1,
-                                  seed=100 + d, start=start)
+                                  seed=100 + d, site_seed=100, start=start)
         f = tmp / f"day{d}.parquet"
         pq.write_table(table, f)
         ingest_paths(settings, [f])

@@ -218,6 +218,16 @@ def test_simulation_is_deterministic(small_run, tmp_path) -> None:
     assert not other.equals(res.table)
 
 
+def test_site_seed_keeps_the_staff_and_the_building_across_days(small_run) -> None:
+    plan, truth, res = small_run  # seed 7
+    day2 = run(plan, truth=truth, people=4, hours=0.5, seed=8, site_seed=7)
+    assert day2.layout.places == res.layout.places  # desks, visit points, entrance
+    assert day2.layout.desks == res.layout.desks
+    assert not day2.table.equals(res.table)  # another day: other walks, other sightings
+    other = run(plan, truth=truth, people=4, hours=0.5, seed=8)  # site seed = seed = 8
+    assert other.layout.places != res.layout.places
+
+
 def test_simulation_contract_and_sensor(small_run) -> None:
     _, _, res = small_run
     t = res.table

@@ -381,3 +381,25 @@ def test_table_is_where_people_sit_not_where_most_lanes_are() -> None:
     [thing] = find_objects(replace(space, z=np.full(free.shape, 1.2), dwell=np.ones(free.shape)),
                            rooms, min_area_m2=0.1)
     assert thing.kind == "obstacle"
+
+
+def test_doorway_carries_the_traffic_through_it() -> None:
+    # three people walk between both rooms; five more stay in the left room (same frame)
+    plan = two_rooms_plan()
+    left = plan.free.copy()
+    left[:, 85:] = False
+    both = walk_sightings(plan, people=3, trips=80, seed=4)
+    stay = walk_sightings(FloorPlan(free=left, resolution=RES, name="left"), people=5,
+                          trips=80, seed=5)
+    stay = stay.set_column(0, "person", pa.array(
+        [f"q{p.as_py()}" for p in stay.column("person")]))
+    table = pa.concat_tables([both, stay])
+    ld = votes_of_table(table, grid=Grid(0.3), lt=5.0, ll=0.4, keep=0.6)
+    door = min(build_topology(ld).doorways, key=lambda d: abs(d.midpoint[0] - 4.32))
+    # passes through the door: consecutive sightings of one person on both sides of the wall
+    x = both.column("x").to_numpy()
+    who = both.column("person").to_numpy(zero_copy_only=False)
+    wall = 4.32
+    passes = int((((x[:-1] < wall) != (x[1:] < wall)) & (who[:-1] == who[1:])).sum())
+    assert 0 < door.flow <= passes  # only passes: nobody who stayed left adds to it
+    assert door.flow >= passes / 3  # one lane through a 0.9 m door carries most of them

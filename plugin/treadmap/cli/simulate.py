@@ -56,6 +56,12 @@ def simulate_cmd(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same bytes).")] = 0,
     days: Annotated[int, typer.Option("--days", help="Number of consecutive days.")] = 1,
+    site_seed: Annotated[
+        int | None,
+        typer.Option("--site-seed", help="Seed of the building's staff and dead spots (desks, "
+                     "entrance, speeds); default --seed. Share it across runs for the same "
+                     "people in the same building on other days."),
+    ] = None,
     start: Annotated[
         str, typer.Option("--start", help="Start of day 0, ISO-8601 with zone.")
     ] = "2026-01-05T08:00Z",
@@ -119,6 +125,7 @@ def simulate_cmd(
             sensor=sensor,
             routine=routine,
             start=start_dt,
+            site_seed=site_seed,
         )
     write_sightings(result.table, out)
     meta = sidecar(
@@ -133,6 +140,7 @@ def simulate_cmd(
         sensor=sensor,
         routine=routine,
         stats=result.stats,
+        site_seed=site_seed,
     )
     side = write_sidecar(out, meta)
     s = result.stats

@@ -122,6 +122,7 @@ def run(
     routine: Routine = DEFAULT_ROUTINE,
     start: dt.datetime = DEFAULT_START,
     person_prefix: str = "sim-",
+    site_seed: int | None = None,
 ) -> SimulationResult:
     """Simulate ``people`` office workers for ``days`` days of ``hours`` hours each.
 
@@ -135,6 +136,11 @@ def run(
         rooms are derived by cutting the plan at narrow openings.
     people, hours, days, seed : keyword-only
         Size and length of the run; ``seed`` makes it reproducible (byte-identical output).
+    site_seed : int, keyword-only, optional
+        Seed of what belongs to the building rather than the day: who sits at which desk, the
+        visit points and entrance, the positioning system's dead spots, each person's walking
+        speed and tag height. Default: *seed*. Runs that share it (say one per day, or before
+        and after a change to the plan) simulate the same staff in the same building.
     sensor, routine : keyword-only
         The sensor model and the routine / walking-model parameters.
     start : datetime, keyword-only
@@ -173,13 +179,14 @@ def run(
         rooms = rooms_from_truth(tmask, plan.free, res)
     else:
         rooms = rooms_from_free(plan.free, res)
-    layout_rng = np.random.default_rng([seed, 1])
+    site = seed if site_seed is None else site_seed
+    layout_rng = np.random.default_rng([site, 1])
     layout = build_layout(walk, rooms, plan.free, people=people, routine=routine, rng=layout_rng)
     doors_xy = [(d[0], d[1]) for d in rooms.doors]
     dead = dead_zones(
-        plan.free, res, sensor=sensor, rng=np.random.default_rng([seed, 2]), doors=doors_xy
+        plan.free, res, sensor=sensor, rng=np.random.default_rng([site, 2]), doors=doors_xy
     )
-    prng = np.random.default_rng([seed, 3])
+    prng = np.random.default_rng([site, 3])
     speeds = [float(v) for v in prng.uniform(routine.speed_min, routine.speed_max, people)]
     z_off = prng.standard_normal(people) * sensor.z_person_sd_m
     engine = Engine(walk, layout, routine)
@@ -282,6 +289,7 @@ def simulate(
     sensor: SensorModel = DEFAULT_SENSOR,
     start: dt.datetime = DEFAULT_START,
     routine: Routine = DEFAULT_ROUTINE,
+    site_seed: int | None = None,
 ) -> pa.Table:
     """Sightings of simulated office workers (see :func:`run`); a pyarrow Table in the contract."""
     return run(
@@ -294,6 +302,7 @@ def simulate(
         sensor=sensor,
         start=start,
         routine=routine,
+        site_seed=site_seed,
     ).table
 
 
@@ -331,6 +340,7 @@ def sidecar(
     sensor: SensorModel,
     routine: Routine,
     stats: dict[str, Any],
+    site_seed: int | None = None,
 ) -> dict[str, Any]:
     """Every parameter of a run (for ``FILE.json``); deterministic, no wall-clock values."""
     from importlib.metadata import PackageNotFoundError, version
@@ -348,6 +358,7 @@ def sidecar(
         "treadmap_version": tv,
         "jupedsim_version": jupedsim.__version__,
         "seed": seed,
+        "site_seed": seed if site_seed is None else site_seed,
         "plan": str(plan_path) if plan_path else plan.name,
         "plan_sha256": hashlib.sha256(np.packbits(plan.free).tobytes()).hexdigest(),
         "plan_resolution_m": plan.resolution,

@@ -46,12 +46,16 @@ from treadmap.topology.space import Space
 
 @dataclass(slots=True)
 class _Side:
+    """Lanes of one side of a cut: length and dwell, the box of the space they cover (pixels,
+    each lane pixel widened by its clearance) and the largest clearance (metres)."""
+
     length: float = 0.0
     dwell: float = 0.0
-    jmin: int = 1 << 30
-    jmax: int = -1
-    imin: int = 1 << 30
-    imax: int = -1
+    jmin: float = float(1 << 30)
+    jmax: float = -1.0
+    imin: float = float(1 << 30)
+    imax: float = -1.0
+    reach: float = 0.0
 
     def add(self, o: _Side) -> None:
         self.length += o.length
@@ -60,22 +64,30 @@ class _Side:
         self.jmax = max(self.jmax, o.jmax)
         self.imin = min(self.imin, o.imin)
         self.imax = max(self.imax, o.imax)
+        self.reach = max(self.reach, o.reach)
 
     def extent(self, res: float) -> float:
         if self.jmax < 0:
             return 0.0
         return float(np.hypot(self.jmax - self.jmin, self.imax - self.imin) * res)
 
-    def minus(self, o: _Side) -> _Side:
-        return _Side(length=self.length - o.length, dwell=self.dwell - o.dwell,
-                     jmin=self.jmin, jmax=self.jmax, imin=self.imin, imax=self.imax)
+    def room_sized(self, res: float, min_extent: float) -> bool:
+        """Whether the side spans a room: its space is *min_extent* across, and it has that
+        much lane or is that wide at some point (a busy room is walked solid, so its skeleton
+        is short but its clearance large)."""
+        return self.extent(res) >= min_extent and (
+            self.length >= min_extent or 2.0 * self.reach >= min_extent)
 
 
 def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
-               dwell: npt.NDArray[np.float64], length: float) -> _Side:
+               dwell: npt.NDArray[np.float64], length: float,
+               clearance: npt.NDArray[np.float64]) -> _Side:
     js, is_ = np.divmod(pix, nx_)
-    return _Side(length=length, dwell=float(dwell[pix].sum()), jmin=int(js.min()),
-                 jmax=int(js.max()), imin=int(is_.min()), imax=int(is_.max()))
+    c = clearance[pix]
+    r = c / res
+    return _Side(length=length, dwell=float(dwell[pix].sum()), jmin=float((js - r).min()),
+                 jmax=float((js + r).max()), imin=float((is_ - r).min()),
+                 imax=float((is_ + r).max()), reach=float(c.max()))
 
 
 def _lane_dwell(space: Space) -> npt.NDArray[np.float64]:
@@ -88,6 +100,7 @@ def _lane_dwell(space: Space) -> npt.NDArray[np.float64]:
 def bridge_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
+    max_width: float | None = None,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts."""
     if g.number_of_edges() == 0 or space.dwell is None:
@@ -95,6 +108,7 @@ def bridge_doors(
     ny, nx_ = space.shape
     res = space.res
     dw = _lane_dwell(space)
+    cl = skel.clearance.ravel()
     simple = nx.Graph()
     multi: set[tuple[int, int]] = set()
     for u, v, d in g.edges(data=True):
@@ -124,10 +138,10 @@ def bridge_doors(
     for u, v, d in simple.edges(data=True):
         if (min(u, v), max(u, v)) in bset:
             continue
-        stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+        stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"], cl))
     for u, v, d in g.edges(data=True):
         if u == v:
-            stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+            stats[comp_of[u]].add(_edge_side(d["pixels"], nx_, res, dw, d["length"], cl))
     tree = nx.Graph()
     tree.add_nodes_from(range(len(comps)))
     for u, v in bridges:
@@ -138,46 +152,97 @@ def bridge_doors(
         [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
     dwell_per_m = total_dwell / max(total_len, 1e-9)
     out: list[CriticalPoint] = []
+    bridge_len = {tuple(sorted(e[:2])): simple.edges[tree.edges[e]["bridge"]]["length"]
+                  for e in tree.edges}
     for root_set in nx.connected_components(tree):
-        # root each bridge tree at its component with the longest lanes (the corridors)
-        root = max(sorted(root_set), key=lambda k: (stats[k].length, -k))
+        root = _hub(tree, sorted(root_set), [s.length for s in stats], bridge_len)
         order = list(nx.dfs_postorder_nodes(tree, source=root))
         parent = {root: -1}
         for a, b in nx.dfs_edges(tree, source=root):
             parent[b] = a
-        # lanes of each subtree not yet given to a room nested further in
+        # lanes (statistics and graph nodes) of each subtree not yet given to a room nested
+        # further in, and the graph nodes where the doorways of those rooms leave it
         unclaimed: dict[int, _Side] = {}
+        nodes_of: dict[int, set[int]] = {}
+        ports_of: dict[int, list[int]] = {}
         for node in order:
             s = _Side()
             s.add(stats[node])
-            for ch in tree.neighbors(node):
+            own = set(comps[node])
+            ports: list[int] = []
+            for ch in sorted(tree.neighbors(node)):
                 if parent.get(ch) == node:
                     br = tree.edges[node, ch]["bridge"]
                     e = simple.edges[br]
-                    s.add(_edge_side(e["pixels"], nx_, res, dw, e["length"]))
+                    s.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
                     s.add(unclaimed[ch])
-            unclaimed[node] = s
+                    own |= nodes_of[ch]
+                    ports += ports_of[ch]
+                    if not nodes_of[ch]:  # the child is a room: its doorway leaves from here
+                        ports.append(br[0] if comp_of[br[0]] == node else br[1])
+            unclaimed[node], nodes_of[node], ports_of[node] = s, own, ports
             if node == root:
                 continue
-            room_like = (s.extent(res) >= min_extent and s.length >= min_extent
+            br = tree.edges[parent[node], node]["bridge"]
+            inner = br[0] if comp_of[br[0]] == node else br[1]
+            room_like = (s.room_sized(res, min_extent)
                          and s.dwell >= min_dwell_share * dwell_per_m * s.length)
+            if room_like and ports:
+                # lanes that only lead on to rooms further in are a corridor, not a room:
+                # a room reaches beyond the way through it (as in :func:`pair_doors`)
+                room_like = _reach_beyond_way(simple, own, [inner, *ports], nx_) * res \
+                    >= min_extent / 2
             if room_like:
-                br = tree.edges[parent[node], node]["bridge"]
                 pix = simple.edges[br]["pixels"]
                 outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
                 if int(pix[-1]) == outer:
                     pix = pix[::-1]
-                cp = _door_on(pix, skel, space, offset=door_offset)
+                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
                 if cp is not None:
                     out.append(cp)
-                    unclaimed[node] = _Side()
+                    unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
     out.sort(key=lambda c: c.p)
     return out
 
 
+def _hub(tree: nx.Graph, nodes: list[int], weight: list[float],
+         bridge_len: dict[tuple[int, ...], float]) -> int:
+    """The centroid of a bridge tree by lane length: the component whose removal leaves no
+    part with more than half of the lanes. Walks between rooms pass through it — the corridors
+    — so rooms hang off it on every side (ties: the longer lanes, then the lower index)."""
+    if len(nodes) == 1:
+        return nodes[0]
+    start = nodes[0]
+    order = list(nx.dfs_postorder_nodes(tree, source=start))
+    parent = {start: -1}
+    for a, b in nx.dfs_edges(tree, source=start):
+        parent[b] = a
+    below: dict[int, float] = {}
+    for n in order:
+        below[n] = weight[n] + sum(
+            below[c] + bridge_len[tuple(sorted((n, c)))]
+            for c in tree.neighbors(n) if parent.get(c) == n)
+    total = below[start]
+
+    def largest_part(n: int) -> float:
+        parts = [below[c] + bridge_len[tuple(sorted((n, c)))]
+                 for c in tree.neighbors(n) if parent.get(c) == n]
+        if parent[n] >= 0:
+            parts.append(total - below[n])
+        return max(parts, default=0.0)
+
+    return min(nodes, key=lambda n: (largest_part(n), -weight[n], n))
+
+
 def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
-             where: str = "middle", offset: float | None = None) -> CriticalPoint | None:
-    """A doorway line across linked space at the middle of a bridge path."""
+             offset: float | None = None, max_width: float | None = None
+             ) -> CriticalPoint | None:
+    """A doorway line across linked space on a bridge path.
+
+    At *offset* metres from the path's first pixel (its outer end), or the middle when the
+    path is shorter or *offset* is None. Where the space there is wider than *max_width* (a
+    room walked solid right up to its door), the narrowest point of the path is taken
+    instead: people squeeze through a door."""
     nx_ = space.shape[1]
     if len(pix) < 3:
         return None
@@ -188,15 +253,17 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
         # the lane from the corridor joins it on the corridor's centre line, about half a
         # corridor (≈ half a door width) from the wall: the door is that far from the outer end
         k = int(np.searchsorted(s, min(offset / space.res, s[-1] / 2.0)))
-    elif where == "narrowest":
-        # all passers squeeze through the door: the lanes are narrowest there; the middle of
-        # the narrowest stretch (ties: the one nearest the path's middle)
-        c = skel.clearance.ravel()[pix][1:-1]
-        low = np.flatnonzero(c <= c.min() + 1e-9) + 1
-        k = int(low[np.argmin(np.abs(s[low] - s[-1] / 2.0))])
     else:
         k = int(np.searchsorted(s, s[-1] / 2.0))
     k = min(max(k, 1), len(pix) - 2)
+    if max_width is not None:
+        c = skel.clearance.ravel()[pix]
+        if 2.0 * c[k] > max_width:
+            inner = c[1:-1]
+            if 2.0 * inner.min() <= max_width:
+                # the narrowest point of the way (ties: the one nearest the offset)
+                low = np.flatnonzero(inner <= inner.min() + 1e-9) + 1
+                k = int(low[np.argmin(np.abs(s[low] - s[k]))])
     j, i = int(js[k]), int(is_[k])
     q1 = (int(skel.nearest[0, j, i]), int(skel.nearest[1, j, i]))
     radius = int(np.ceil(3.0 * np.hypot(q1[0] - j, q1[1] - i))) + 3
@@ -269,7 +336,7 @@ def gap_doors(
 def pair_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0, max_side_frac: float = 0.5,
-    reach: float = 15.0,
+    reach: float = 15.0, max_width: float | None = None,
 ) -> list[CriticalPoint]:
     """Doorways of rooms with two openings (or lanes looping through one door twice).
 
@@ -287,13 +354,14 @@ def pair_doors(
     res = space.res
     nx_ = space.shape[1]
     dw = _lane_dwell(space)
+    cl = skel.clearance.ravel()
     h = refine(g)
     simple = nx.Graph()
     for u, v, d in sorted(h.edges(data=True), key=lambda e: (e[0], e[1], e[2]["length"])):
         if u == v or simple.has_edge(u, v):
             continue
         simple.add_edge(u, v, pixels=d["pixels"], length=d["length"],
-                        side=_edge_side(d["pixels"], nx_, res, dw, d["length"]))
+                        side=_edge_side(d["pixels"], nx_, res, dw, d["length"], cl))
     if simple.number_of_edges() < 3:
         return []
     bridges = {(min(u, v), max(u, v)) for u, v in nx.bridges(simple)}
@@ -334,12 +402,13 @@ def pair_doors(
                 side.add(d["side"])
             if side.length > max_side_frac * total.length:
                 continue
-            if not (side.extent(res) >= min_extent and side.length >= min_extent
+            if not (side.room_sized(res, min_extent)
                     and side.dwell >= min_dwell_share * dwell_per_m * side.length):
                 continue
             # a corridor between two junctions is cut off by two edges too, but all its lanes
             # run from one opening to the other: a room extends beyond the way through it
-            if _reach_beyond_way_through(simple, side_nodes, e1, e2, nx_) * res < min_extent / 2:
+            ins = [e[0] if e[0] in side_nodes else e[1] for e in (e1, e2)]
+            if _reach_beyond_way(simple, side_nodes, ins, nx_) * res < min_extent / 2:
                 continue
             found.append((side.length, e1, e2, frozenset(side_nodes)))
     found.sort(key=lambda t: (t[0], t[1], t[2]))
@@ -354,7 +423,7 @@ def pair_doors(
             inner = e[0] if e[0] in nodes else e[1]
             if int(pix[0]) == inner:
                 pix = pix[::-1]
-            cp = _door_on(pix, skel, space, offset=door_offset)
+            cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
             if cp is not None:
                 pair.append(cp)
         if len(pair) != 2:
@@ -368,25 +437,28 @@ def pair_doors(
     return out
 
 
-def _reach_beyond_way_through(g: nx.Graph, nodes: set[int] | frozenset[int],
-                              e1: tuple[int, int], e2: tuple[int, int], nx_: int) -> float:
-    """How far (pixels) the lanes of *nodes* reach from the way between openings *e1*, *e2*.
+def _reach_beyond_way(g: nx.Graph, nodes: set[int] | frozenset[int], ports: list[int],
+                      nx_: int) -> float:
+    """How far (pixels) the lanes of *nodes* reach from the way between its openings *ports*.
 
-    The way through is the shortest lane path inside the side between the inner ends of the
-    two cut edges; a corridor stretch between two junctions stays within its width of it, a
+    The way through is the union of the shortest lane paths inside *nodes* from the first port
+    to each other one; a corridor stretch between junctions stays within its width of it, a
     room reaches out to desks and seats."""
-    ins = [e[0] if e[0] in nodes else e[1] for e in (e1, e2)]
     sub = g.subgraph(nodes)
     pix = [np.asarray(d["pixels"]) for _, _, d in sub.edges(data=True)]
     if not pix:
         return 0.0
     allp = np.unique(np.concatenate(pix))
-    if ins[0] == ins[1] or not nx.has_path(sub, ins[0], ins[1]):
-        way = np.asarray([ins[0]], dtype=np.int64)
-    else:
-        path = nx.dijkstra_path(sub, ins[0], ins[1], weight="length")
-        way = np.unique(np.concatenate(
-            [np.asarray(sub.edges[u, v]["pixels"]) for u, v in zip(path, path[1:], strict=False)]))
+    way_parts = [np.asarray([ports[0]], dtype=np.int64)]
+    if ports[0] in sub:
+        dist = nx.single_source_dijkstra_path(sub, ports[0], weight="length")
+        for q in ports[1:]:
+            path = dist.get(q)
+            if path is None or len(path) < 2:
+                continue
+            way_parts += [np.asarray(sub.edges[u, v]["pixels"])
+                          for u, v in zip(path, path[1:], strict=False)]
+    way = np.unique(np.concatenate(way_parts))
     from scipy.spatial import cKDTree
 
     wj, wi = np.divmod(way, nx_)

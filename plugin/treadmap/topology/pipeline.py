@@ -32,7 +32,7 @@ from treadmap.model import (
     Topology,
     Waypoint,
 )
-from treadmap.topology.critical import CriticalPoint, critical_points, dedupe
+from treadmap.topology.critical import CriticalPoint, critical_points, dedupe, line_pixels
 from treadmap.topology.graph import simplify, skeleton_graph
 from treadmap.topology.movement import bridge_doors, gap_doors, merge_wide_openings, pair_doors
 from treadmap.topology.objects import FoundObject, find_objects
@@ -41,6 +41,7 @@ from treadmap.topology.regions import (
     Partition,
     cut_regions,
     decide,
+    line_flow,
     mask_polygon,
     stable_id,
 )
@@ -120,8 +121,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     g = skeleton_graph(skel, space.res)
     backbone = simplify(g)
     if mode == "movement":
-        pts = bridge_doors(g, skel, space)
-        pts += [c for c in pair_doors(g, skel, space)
+        pts = bridge_doors(g, skel, space, max_width=door_width)
+        pts += [c for c in pair_doors(g, skel, space, max_width=door_width)
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
                        for o in pts)]
         # people squeeze through a door: the lanes across it are no wider than the door
@@ -138,7 +139,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 keep, drop = (b, a) if a in small else (a, b)
                 _merge_region(part, keep, drop, extent)
                 continue
-            part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5))
+            part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5,
+                                 flow=line_flow(space, *line_pixels(cp, space.shape))))
             part.doors.append(len(part.cuts) - 1)
         # regions touching along well over a door's width are one room split at a lane branch
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)

@@ -7,9 +7,10 @@ stops there; we go on and decide which cuts are doorways, merging the regions jo
   clearance is at most ``1/door_ratio`` of the largest clearance of each region it joins (a room
   or corridor is wider than its doors; a gentle narrowing of a corridor or a gap between
   furniture is not a door).
-* **Movement** (when present). Flow concentrated through the opening (most traffic of the smaller
-  side passes through it) supports a door; a side where people dwell (sit) is a room, a side they
-  cross without stopping is a corridor.
+* **Movement** (when present) is not used by this decision: on linked space the candidates
+  themselves come from the movement (:mod:`treadmap.topology.movement`). Every cut records the
+  traffic through it (``flow``: the busiest lane across the line), which the doorway carries on
+  and drift uses to tell a significant change from chance (:mod:`treadmap.drift`).
 * **Size.** Regions smaller than ``min_room_area`` are not rooms: they join the neighbour they share
   the widest cut with.
 
@@ -67,7 +68,8 @@ def cut_regions(space: Space,
     """Cut free space along the critical lines and label the pieces (4-connected, Fig. 11).
 
     Line pixels are then given to the adjacent piece holding their nearest free pixel. Returns the
-    labels and, for every line that separates two different pieces, a :class:`Cut`.
+    labels and, for every line that separates two different pieces, a :class:`Cut` whose
+    ``flow`` is the traffic through it (:func:`line_flow`).
     """
     free = space.free
     shape = free.shape
@@ -79,7 +81,7 @@ def cut_regions(space: Space,
         cut[rr, cc] = False
     lab, _ = ndi.label(cut, structure=_FOUR)
     cuts: list[Cut] = []
-    for c in points:
+    for c, (rr, cc) in zip(points, lines, strict=True):
         # labels on the two sides of the line, sampled along its normal through p
         dj = c.q2[0] - c.q1[0]
         di = c.q2[1] - c.q1[1]
@@ -98,13 +100,24 @@ def cut_regions(space: Space,
                     break
             sides.append(found)
         if sides[0] and sides[1] and sides[0] != sides[1]:
-            cuts.append(Cut(point=c, a=min(sides), b=max(sides)))
+            # every pass through the opening crosses the line: the busiest lane across it
+            # (Linkage Diagram votes) is the traffic the doorway carries at least
+            cuts.append(Cut(point=c, a=min(sides), b=max(sides), flow=line_flow(space, rr, cc)))
     # hand line pixels (free but unlabelled) to the nearest labelled pixel
     hole = free & (lab == 0)
     if hole.any() and (lab > 0).any():
         _, idx = ndi.distance_transform_edt(lab == 0, return_indices=True)
         lab = np.where(hole, lab[idx[0], idx[1]], lab)
     return lab.astype(np.int32), cuts
+
+
+def line_flow(space: Space, rr: npt.NDArray[np.intp], cc: npt.NDArray[np.intp]) -> float:
+    """Traffic through an opening whose line covers pixels ``(rr, cc)``: the largest movement
+    flow on it (every pass crosses the line, so the busiest lane across it is what the opening
+    carries at least); 0 without movement data."""
+    if space.flow is None or len(rr) == 0:
+        return 0.0
+    return float(space.flow[rr, cc].max())
 
 
 class UnionFind:
@@ -135,8 +148,8 @@ def decide(
 ) -> Partition:
     """Decide which cuts are doorways and merge the regions the others join.
 
-    Pure: works on region statistics only (area, largest clearance, dwell) and cut properties
-    (clearance, flow). See the module docstring for the rules.
+    Pure: works on region statistics only (area, largest clearance) and cut clearance and
+    width. See the module docstring for the rules.
     """
     n = int(labels.max()) + 1
     px_area = space.res * space.res
