@@ -403,3 +403,33 @@ def test_doorway_carries_the_traffic_through_it() -> None:
     passes = int((((x[:-1] < wall) != (x[1:] < wall)) & (who[:-1] == who[1:])).sum())
     assert 0 < door.flow <= passes  # only passes: nobody who stayed left adds to it
     assert door.flow >= passes / 3  # one lane through a 0.9 m door carries most of them
+
+
+def _lanes_off_a_corridor() -> Space:
+    """Walking lanes (2 px at 0.15 m) of three rooms, each a net of loops 3.6 m across, hanging
+    by a spur off one straight corridor lane between the outer two — a single-lane corridor."""
+    free = np.zeros((50, 170), dtype=bool)
+    free[8:10, 27:149] = True  # the corridor lane, ending 0.75 m past the outer spurs
+    for c in (20, 75, 130):
+        free[9:22, c + 12:c + 14] = True  # the lane through the door
+        for k in range(0, 25, 6):
+            free[22 + k:24 + k, c:c + 26] = True  # the room's lanes: a grid
+        for k in range(0, 27, 6):
+            free[22:46, c + k:c + k + 2] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_single_lane_corridor_is_one_region_with_the_rooms_off_it() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    res = analyse(_lanes_off_a_corridor(), mode="movement")
+    topo = res.topology
+    kinds = sorted(r.kind for r in topo.regions)
+    assert kinds == ["corridor", "room", "room", "room"], [(r.id, r.area_m2) for r in topo.regions]
+    corridor = next(r for r in topo.regions if r.kind == "corridor")
+    assert len(topo.doorways) == 3
+    # one door per room, on its spur between the corridor lane and the room's lanes
+    for door, x in zip(sorted(topo.doorways, key=lambda d: d.midpoint[0]), (4.95, 13.2, 21.45),
+                       strict=True):
+        assert corridor.id in door.connects
+        assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4

@@ -11,8 +11,13 @@ off is room-like:
 * optionally, people stay there: it holds at least ``min_dwell_share`` of the sightings its
   lanes would hold if used like the building's average lane (default 0: on cleaned sightings,
   where every seldom-walked lane is kept, the dwell test only rejected real rooms),
-* and, after removing rooms nested further in, what remains still satisfies both (a lane
-  leading to a room is not a room itself).
+* and, after removing rooms nested further in, what remains still satisfies both and reaches
+  beyond the way through it to those rooms (a lane leading to a room is not a room itself).
+
+Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks between rooms
+pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
+hang off it on every side. A room walked solid (busy, or small) has a short skeleton but a large
+clearance; its size counts the space its lanes span, widened by their clearance.
 
 A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
 two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
@@ -25,7 +30,8 @@ seen cell and every linked edge of the (reflection-free) Linkage Diagram.
 
 The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
-the path is shorter, with a line across linked space there.
+the path is shorter, with a line across linked space there; where the space there is wider than
+a door, at the narrowest point of the path.
 """
 
 from __future__ import annotations

@@ -244,6 +244,18 @@ def space_sub(space: Space, box: tuple[slice, slice]) -> Space:
                  x0=space.x0 + box[1].start * space.res, y0=space.y0 + box[0].start * space.res)
 
 
+def _span(mask: npt.NDArray[np.bool_], res: float) -> tuple[float, float]:
+    """Area and width (m², m) of the space a region's lanes span: the region closed over gaps
+    between lanes up to ``MIN_ROOM_EXTENT_M`` (a room's lanes fill it with loops about that
+    size; a corridor's lanes run along it), width twice its largest clearance."""
+    r = max(1, int(round(MIN_ROOM_EXTENT_M / 2.0 / res)))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    closed = ndi.binary_closing(np.pad(mask, r + 1), structure=(xx * xx + yy * yy) <= r * r)
+    closed |= np.pad(mask, r + 1)
+    clear = ndi.distance_transform_edt(closed)
+    return float(closed.sum() * res * res), 2.0 * float(clear.max()) * res
+
+
 def _xy(space: Space, pix: tuple[int, int] | tuple[float, float]) -> tuple[float, float]:
     x, y = space.to_xy(pix[0], pix[1])
     return float(x), float(y)
@@ -274,8 +286,12 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         id_of[lb] = rid
         poly = mask_polygon(mask, sub)
         area = float(mask.sum() * space.res * space.res)
-        width = 2.0 * float(c.max())
-        elong = area / max(width * width, 1e-9)
+        if mode == "movement":
+            # linked space is a net of lanes: a room's shape is the space its lanes span
+            span_area, width = _span(mask, space.res)
+        else:
+            span_area, width = area, 2.0 * float(c.max())
+        elong = span_area / max(width * width, 1e-9)
         stats = {"max_clearance_m": float(c.max()), "elongation": float(elong)}
         if space.dwell is not None:
             stats["dwell"] = float(space.dwell[box][mask].sum())
