@@ -1013,7 +1013,7 @@ def linear_count(pmask: npt.NDArray[np.int64] | int) -> npt.NDArray[np.float64]:
 
     Examples
     --------
-    >>> float(linear_count(0b1011)) > 3.0
+    >>> float(linear_count(0b1011)[0]) > 3.0
     True
     """
     m = np.atleast_1d(np.asarray(pmask, dtype=np.int64)).view(np.uint64)

@@ -35,7 +35,7 @@ def load(kind: str, name: str, suffix: str) -> str:
 
     Examples
     --------
-    >>> "SELECT" in load("jobs", "occupancy", ".sql").upper()
+    >>> "SELECT" in load("jobs", "linkage_occupancy", ".sql").upper()
     True
     """
     if not _NAME.match(name):

@@ -108,7 +108,54 @@ def bridge_doors(
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
     max_width: float | None = None,
 ) -> list[CriticalPoint]:
-    """Doorway lines on the bridges of the skeleton graph that cut off room-like parts."""
+    """Doorway lines on the bridges of the skeleton graph that cut off room-like parts.
+
+    Parameters
+    ----------
+    g : networkx.MultiGraph
+        The skeleton graph of linked space (Fig. 9), before pruning.
+    skel : Skeleton
+    space : Space
+        Linked space with its dwell layer (without it, no doorways).
+    min_extent : float, keyword-only
+        The smallest span of a room, metres (module docstring).
+    min_dwell_share : float, keyword-only
+        Optional dwell test (module docstring); 0 disables it.
+    door_offset : float or None, keyword-only
+        Distance of the doorway line from the bridge's corridor-side end, metres; None: the
+        middle of the bridge.
+    max_width : float or None, keyword-only
+        A door's width: where the space at the offset is wider, the narrowest point of the
+        bridge is taken instead (:func:`_door_on`).
+
+    Returns
+    -------
+    list of CriticalPoint
+        One doorway line per room found, sorted by pixel.
+
+    Examples
+    --------
+    Three rooms hanging off one corridor lane by a spur each give three doorways, one per
+    spur, and none in the corridor between them (its centroid is the root of the bridge tree):
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> from treadmap.topology.skeleton import skeleton_of
+    >>> from treadmap.topology.graph import skeleton_graph
+    >>> free = np.zeros((50, 170), dtype=bool)
+    >>> free[8:10, 27:149] = True
+    >>> for c in (20, 75, 130):
+    ...     free[9:22, c + 12:c + 14] = True
+    ...     for k in range(0, 25, 6):
+    ...         free[22 + k:24 + k, c:c + 26] = True
+    ...     for k in range(0, 27, 6):
+    ...         free[22:46, c + k:c + k + 2] = True
+    >>> space = Space(free=free, res=0.15, dwell=free.astype(float))
+    >>> skel = skeleton_of(space)
+    >>> doors = bridge_doors(skeleton_graph(skel, space.res), skel, space, max_width=1.5)
+    >>> sorted(int(c.p[1]) for c in doors)
+    [32, 87, 142]
+    """
     if g.number_of_edges() == 0 or space.dwell is None:
         return []
     ny, nx_ = space.shape
@@ -351,7 +398,8 @@ def pair_doors(
     :func:`bridge_doors`, holding at most *max_side_frac* of all lanes) gives two doorways;
     smaller rooms are taken first and a lane belongs to one room only. A side whose lanes stay
     within half of *min_extent* of the way from one opening to the other is a stretch of
-    corridor between two junctions, not a room.
+    corridor between two junctions, not a room. *reach* bounds the search for the partner
+    opening (metres of lanes); the other options are those of :func:`bridge_doors`.
     """
     from treadmap.topology.graph import refine
 
