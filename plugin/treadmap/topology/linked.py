@@ -35,7 +35,7 @@ from scipy import ndimage as ndi
 
 from treadmap.errors import TopologyError
 from treadmap.model import DIR_E, LinkageDiagram
-from treadmap.topology.space import Space
+from treadmap.topology.space import Space, closed_over
 
 
 @dataclass(slots=True)
@@ -233,10 +233,7 @@ def free_space_estimate(
     # a thin wall shows as a one-cell gap between the lanes on its two sides: the closing may
     # fill only narrower gaps (half a cell), never a whole cell
     r = max(1, int(np.floor((res if close_m is None else close_m) / res + 1e-9)))
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    disk = (xx * xx + yy * yy) <= r * r
-    closed = ndi.binary_closing(np.pad(lat, r + 1), structure=disk)[r + 1:-r - 1, r + 1:-r - 1]
-    free = (closed | lat) & ~wall_lat
+    free = closed_over(lat, r) & ~wall_lat
     space = _space_of(layers, ld, free)
     space.links = _lattice(walked, e_tr, n_tr, np.zeros_like(walked)) & ~wall_lat
     return space

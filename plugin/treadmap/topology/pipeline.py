@@ -46,7 +46,7 @@ from treadmap.topology.regions import (
     stable_id,
 )
 from treadmap.topology.skeleton import Skeleton, skeleton_of
-from treadmap.topology.space import Space
+from treadmap.topology.space import Space, closed_over
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
@@ -248,11 +248,9 @@ def _span(mask: npt.NDArray[np.bool_], res: float) -> tuple[float, float]:
     """Area and width (m², m) of the space a region's lanes span: the region closed over gaps
     between lanes up to ``MIN_ROOM_EXTENT_M`` (a room's lanes fill it with loops about that
     size; a corridor's lanes run along it), width twice its largest clearance."""
-    r = max(1, int(round(MIN_ROOM_EXTENT_M / 2.0 / res)))
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    closed = ndi.binary_closing(np.pad(mask, r + 1), structure=(xx * xx + yy * yy) <= r * r)
-    closed |= np.pad(mask, r + 1)
-    clear = ndi.distance_transform_edt(closed)
+    closed = closed_over(mask, max(1, int(round(MIN_ROOM_EXTENT_M / 2.0 / res))))
+    # the region's box is tight: pad it so its edge counts as the obstacle it is
+    clear = ndi.distance_transform_edt(np.pad(closed, 1))
     return float(closed.sum() * res * res), 2.0 * float(clear.max()) * res
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage as ndi
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
@@ -72,3 +73,13 @@ class Space:
     def inside(self, j: int, i: int) -> bool:
         """Whether pixel ``(j, i)`` lies on the raster."""
         return 0 <= j < self.free.shape[0] and 0 <= i < self.free.shape[1]
+
+
+def closed_over(mask: BoolArray, radius: int) -> BoolArray:
+    """*mask* with its gaps narrower than about ``2 * radius`` pixels filled: a morphological
+    closing by a disc of *radius* pixels, computed on a padded copy so the raster's edge does
+    not erode it (the result contains *mask*)."""
+    r = int(radius)
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    closed = ndi.binary_closing(np.pad(mask, r + 1), structure=(xx * xx + yy * yy) <= r * r)
+    return np.asarray(closed[r + 1:-r - 1, r + 1:-r - 1] | mask, dtype=bool)
