@@ -198,17 +198,15 @@ def bridge_doors(
     tree = nx.Graph()
     tree.add_nodes_from(range(len(comps)))
     for u, v in bridges:
-        tree.add_edge(comp_of[u], comp_of[v], bridge=(u, v))
+        tree.add_edge(comp_of[u], comp_of[v], bridge=(u, v), length=simple.edges[u, v]["length"])
     total_len = sum(s.length for s in stats) + sum(
         simple.edges[b]["length"] for b in bridges)
     total_dwell = float(dw[np.unique(np.concatenate(
         [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
     dwell_per_m = total_dwell / max(total_len, 1e-9)
     out: list[CriticalPoint] = []
-    bridge_len = {tuple(sorted(e[:2])): simple.edges[tree.edges[e]["bridge"]]["length"]
-                  for e in tree.edges}
     for root_set in nx.connected_components(tree):
-        root = _hub(tree, sorted(root_set), [s.length for s in stats], bridge_len)
+        root = _hub(tree, sorted(root_set), [s.length for s in stats])
         order = list(nx.dfs_postorder_nodes(tree, source=root))
         parent = {root: -1}
         for a, b in nx.dfs_edges(tree, source=root):
@@ -258,8 +256,7 @@ def bridge_doors(
     return out
 
 
-def _hub(tree: nx.Graph, nodes: list[int], weight: list[float],
-         bridge_len: dict[tuple[int, ...], float]) -> int:
+def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
     """The centroid of a bridge tree by lane length: the component whose removal leaves no
     part with more than half of the lanes. Walks between rooms pass through it — the corridors
     — so rooms hang off it on every side (ties: the longer lanes, then the lower index)."""
@@ -273,12 +270,12 @@ def _hub(tree: nx.Graph, nodes: list[int], weight: list[float],
     below: dict[int, float] = {}
     for n in order:
         below[n] = weight[n] + sum(
-            below[c] + bridge_len[tuple(sorted((n, c)))]
+            below[c] + tree.edges[n, c]["length"]
             for c in tree.neighbors(n) if parent.get(c) == n)
     total = below[start]
 
     def largest_part(n: int) -> float:
-        parts = [below[c] + bridge_len[tuple(sorted((n, c)))]
+        parts = [below[c] + tree.edges[n, c]["length"]
                  for c in tree.neighbors(n) if parent.get(c) == n]
         if parent[n] >= 0:
             parts.append(total - below[n])
