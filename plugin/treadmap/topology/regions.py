@@ -10,7 +10,7 @@ stops there; we go on and decide which cuts are doorways, merging the regions jo
 * **Movement** (when present) is not used by this decision: on linked space the candidates
   themselves come from the movement (:mod:`treadmap.topology.movement`). Every cut records the
   traffic through it (``flow``: the busiest lane across the line), which the doorway carries on
-  and drift uses to tell a significant change from chance (:mod:`treadmap.drift`).
+  into the state, the export and the graph.
 * **Size.** Regions smaller than ``min_room_area`` are not rooms: they join the neighbour they share
   the widest cut with.
 
