@@ -212,6 +212,26 @@ def test_corridor_pieces_join_unless_the_opening_is_a_bottleneck() -> None:
     assert merge_corridor_runs(clear, door, 0.05, door_ratio=1.5) is door
 
 
+def test_corridor_runs_read_a_cut_by_the_regions_its_candidates_belong_to() -> None:
+    # the corridor of the test above, in three candidate pieces of which the first two are
+    # already one region: the cut names candidates 2 and 3, the regions are 1 and 2 (this
+    # crashed with an IndexError before: candidate 3 was looked up as a region)
+    free = np.zeros((34, 410), dtype=bool)
+    free[5:29, 5:405] = True
+    cand = np.where(free, 1, 0).astype(np.int32)
+    cand[:, 100:][free[:, 100:]] = 2
+    cand[:, 200:][free[:, 200:]] = 3
+    room_of = np.array([0, 1, 1, 2], dtype=np.int32)
+    clear, _ = clearance_field(free, 0.05)
+    cp = CriticalPoint(p=(17, 200), q1=(4, 200), q2=(29, 200), clearance=0.6, width=1.2,
+                       prominence=0.1, edge=(-1, -1, -1))
+    part = Partition(candidates=cand, rooms=room_of[cand],
+                     cuts=[Cut(point=cp, a=2, b=3, door=True)], doors=[0], room_of=room_of)
+    whole = merge_corridor_runs(clear, part, 0.05, door_ratio=1.5)
+    assert len(np.unique(whole.rooms[whole.rooms > 0])) == 1
+    assert whole.doors == []
+
+
 def test_a_doorway_through_a_thick_wall_sits_in_the_middle_of_the_wall() -> None:
     free = np.zeros((100, 200), dtype=bool)
     free[5:95, 5:90] = True

@@ -159,7 +159,8 @@ def merge_corridor_runs(clearance: npt.NDArray[np.float64], part: Partition, res
     lut = np.arange(n, dtype=np.int32)
     for k in part.doors:
         c = part.cuts[k]
-        a, b = int(c.a), int(c.b)
+        # a cut names candidate regions; the corridor test is on the regions they belong to
+        a, b = int(part.room_of[c.a]), int(part.room_of[c.b])
         if not (corridor[a] and corridor[b]):
             continue
         if door_ratio * c.point.width < min(width[a], width[b]):
