@@ -433,3 +433,40 @@ def test_single_lane_corridor_is_one_region_with_the_rooms_off_it() -> None:
                        strict=True):
         assert corridor.id in door.connects
         assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4
+
+
+def _rooms_with_a_looped_door() -> Space:
+    """Two rooms walked as grids of lanes 0.6 m apart (2 px at 0.15 m), 1.2 m of unwalked
+    floor and wall between them, joined by two parallel lanes through one 1 m door: the lanes
+    close a loop through the door, so no bridge and no pair of openings cuts them apart."""
+    free = np.zeros((44, 86), dtype=bool)
+    for c0, c1 in ((4, 38), (46, 80)):
+        for k in range(4, 40, 4):
+            free[k:k + 2, c0:c1] = True
+        for k in range(c0, c1, 4):
+            free[4:38, k:k + 2] = True
+    free[18:20, 36:48] = True
+    free[22:24, 36:48] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows() -> None:
+    from treadmap.topology.movement import bridge_doors, pair_doors
+    from treadmap.topology.pipeline import analyse
+
+    space = _rooms_with_a_looped_door()
+    skel = skeleton_of(space)
+    g = skeleton_graph(skel, space.res)
+    # the lane structure shows no door here (the case the walked floor is for)
+    assert [c.p for c in bridge_doors(g, skel, space, max_width=1.5)
+            if 36 <= c.p[1] <= 48] == []
+    assert [c.p for c in pair_doors(g, skel, space, max_width=1.5)
+            if 36 <= c.p[1] <= 48] == []
+    topo = analyse(space, mode="movement").topology
+    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    assert len(topo.doorways) == 1
+    door = topo.doorways[0]
+    assert set(door.connects) == {r.id for r in topo.regions}
+    # the door: between the rooms (x 5.7–7.2 m), at the lanes' height (y 2.7–3.6 m)
+    x, y = door.midpoint
+    assert 5.6 < x < 7.3 and 2.6 < y < 3.7, door.midpoint

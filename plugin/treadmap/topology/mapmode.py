@@ -202,28 +202,31 @@ def centre_doorway(free: npt.NDArray[np.bool_], c: CriticalPoint, res: float) ->
                          edge=c.edge)
 
 
-def analyse_plan(plan: FloorPlan, *, settings: TopologySettings | None = None) -> TopologyResult:
-    """Every product of the topology stage for a floor plan (see :class:`TopologyResult`).
+def map_partition(space: Space, *, settings: TopologySettings | None = None,
+                  what: str = "the space") -> tuple[
+        Space, Partition, list[CriticalPoint], Skeleton, nx.MultiGraph, nx.MultiGraph]:
+    """The map-mode partition of the free space of *space* (no cropping, no objects).
 
     Passable space (:func:`passable`) → skeleton → clearance-minimum critical lines (paper §5,
     Fig. 11) on openings up to ``WIDE_OPENING`` door widths, on the full and the once-pruned
     skeleton graph → doorway decision (:func:`treadmap.topology.regions.decide`) →
     wall-continuation cuts (:mod:`treadmap.topology.mapmode_walls`) → corridor cross-sections
     merged (:func:`merge_cross_sections`) → corridor mouths split and corridor runs joined
-    (:mod:`treadmap.topology.mapmode_mouths`).
+    (:mod:`treadmap.topology.mapmode_mouths`) → doorways centred in their openings.
+
+    Returns the passable space the stages ran on, the partition, the critical points, the
+    skeleton, the full skeleton graph and the backbone. Raises
+    :class:`~treadmap.errors.TopologyError` (naming *what*) when no free space is passable.
     """
-    if not plan.free.any():
-        raise TopologyError(f"floor plan {plan.name or '?'} has no free pixel")
     st = settings if settings is not None else TopologySettings()
     door_width = WIDE_OPENING * float(st.door_width)
     min_room_area = float(st.min_room_area)
     door_ratio = float(getattr(st, "door_ratio", DEFAULT_DOOR_RATIO))
-    base = crop_to_free(plan_space(plan), margin_m=CROP_MARGIN_M)
-    space = drop_specks(replace(base, free=passable(base.free, base.res)),
+    space = drop_specks(replace(space, free=passable(space.free, space.res)),
                         min_area_m2=min_room_area)
     if not space.free.any():
-        raise TopologyError(f"floor plan {plan.name or '?'} has no free space a person fits "
-                            f"through (openings narrower than {MIN_DOOR_WIDTH_M} m)")
+        raise TopologyError(f"{what} has no free space a person fits through (openings "
+                            f"narrower than {MIN_DOOR_WIDTH_M} m)")
     pts, skel, g, backbone = map_critical_points(space, max_clearance=door_width / 2)
     labels, cuts = cut_regions(space, pts)
     part = decide(space, skel, labels, cuts, door_ratio=door_ratio, min_room_area=min_room_area)
@@ -234,6 +237,20 @@ def analyse_plan(plan: FloorPlan, *, settings: TopologySettings | None = None) -
     part = merge_corridor_runs(skel.clearance, part, space.res, door_ratio=door_ratio)
     for k in part.doors:
         part.cuts[k].point = centre_doorway(space.free, part.cuts[k].point, space.res)
+    return space, part, pts, skel, g, backbone
+
+
+def analyse_plan(plan: FloorPlan, *, settings: TopologySettings | None = None) -> TopologyResult:
+    """Every product of the topology stage for a floor plan (see :class:`TopologyResult`).
+
+    The plan's free space, cropped to its bounding box, is partitioned by
+    :func:`map_partition`; objects are found inside the regions.
+    """
+    if not plan.free.any():
+        raise TopologyError(f"floor plan {plan.name or '?'} has no free pixel")
+    base = crop_to_free(plan_space(plan), margin_m=CROP_MARGIN_M)
+    space, part, pts, skel, g, backbone = map_partition(
+        base, settings=settings, what=f"floor plan {plan.name or '?'}")
     objs = find_objects(space, part.rooms, min_area_m2=MIN_OBJECT_M2)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)

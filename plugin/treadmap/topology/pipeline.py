@@ -8,7 +8,8 @@ figures and for routes); :func:`to_topology` turns it into the shared
 
 Movement mode differs in one stage: on linked space the doorway candidates are the bridges of
 the skeleton graph that cut off room-like parts (:mod:`treadmap.topology.movement`), not the
-clearance minima, which on a net of walking lanes mark lanes rather than doors.
+clearance minima, which on a net of walking lanes mark lanes rather than doors; regions are then
+split at the doorways of the lanes closed into walked floor (:mod:`treadmap.topology.walked`).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from treadmap.topology.regions import (
 )
 from treadmap.topology.skeleton import Skeleton, skeleton_of
 from treadmap.topology.space import Space, closed_over
+from treadmap.topology.walked import split_at_walked_doors, walked_floor
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
@@ -116,6 +118,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     door_width = float(_setting(settings, "door_width", 1.5))
     min_room_area = float(_setting(settings, "min_room_area", 1.0))
     door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
+    if mode == "movement":
+        floor = walked_floor(space)  # before the specks go: they are floor of the rooms too
     space = drop_specks(space, min_area_m2=min_room_area)
     skel = skeleton_of(space)
     g = skeleton_graph(skel, space.res)
@@ -148,6 +152,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             _merge_region(part, keep, drop, extent)
         _absorb_fragments(part, space.res, extent)
         _one_door_per_opening(part, space, door_width=door_width)
+        part = split_at_walked_doors(space, part, floor=floor, min_extent=MIN_ROOM_EXTENT_M,
+                                     settings=settings)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
                                      max_clearance=door_width / 2), space.res)
