@@ -470,3 +470,33 @@ def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows(
     # the door: between the rooms (x 5.7–7.2 m), at the lanes' height (y 2.7–3.6 m)
     x, y = door.midpoint
     assert 5.6 < x < 7.3 and 2.6 < y < 3.7, door.midpoint
+
+
+def _desk_lanes_fanning_out() -> Space:
+    """A corridor lane with one room off it: a lane through the door to a junction 1.7 m inside,
+    from where three straight lanes (2 px at 0.15 m) fan out 4 m to three desks — how people
+    walk into an office with three desks."""
+    from skimage.draw import line
+
+    free = np.zeros((60, 160), dtype=bool)
+    free[8:10, 10:150] = True  # the corridor lane
+    free[9:21, 80:82] = True  # through the door to the junction
+    for j1, i1 in ((46, 52), (50, 81), (46, 110)):
+        rr, cc = line(20, 81, j1, i1)
+        free[rr, cc] = True
+        free[rr, cc - 1] = True
+        # a person stepping aside 1.2 m down the lane: a short spur off it, so the lane leaves
+        # the junction as a lane of its own (a bridge subtree), as on real sightings
+        free[rr[8]:rr[8] + 2, cc[8] + 1:cc[8] + 5] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_lanes_fanning_out_to_desks_are_one_room() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    topo = analyse(_desk_lanes_fanning_out(), mode="movement").topology
+    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    assert len(topo.doorways) == 1
+    # the door is on the lane between the corridor and the junction (x 12.0–12.3 m)
+    x, y = topo.doorways[0].midpoint
+    assert 11.8 < x < 12.5 and 1.4 < y < 3.2, topo.doorways[0].midpoint

@@ -14,6 +14,12 @@ off is room-like:
 * and, after removing rooms nested further in, what remains still satisfies both and reaches
   beyond the way through it to those rooms (a lane leading to a room is not a room itself).
 
+Lanes fanning out from a junction inside a room to single places — a desk each, walked
+straight from the door — are bridges too, and each spans a room's extent. A room-sized subtree
+that is a *single lane* (all of it within ``LANE_REACH_M`` of the way from its entry to its far
+end) and has a single-lane sibling at the same junction, below the root, is a lane of the room
+that junction lies in, not a room (:class:`_Fans`); the room's doorway is where the lanes enter.
+
 Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks between rooms
 pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
 hang off it on every side. A room walked solid (busy, or small) has a short skeleton but a large
@@ -48,6 +54,9 @@ from treadmap.topology.critical import CriticalPoint, _second_obstacle
 from treadmap.topology.linked import free_space_estimate
 from treadmap.topology.skeleton import Skeleton
 from treadmap.topology.space import Space
+
+#: A single lane (one walk to one place) stays within this of its way: half a door width.
+LANE_REACH_M = 0.75
 
 
 @dataclass(slots=True)
@@ -213,6 +222,8 @@ def bridge_doors(
             parent[b] = a
         # lanes (statistics and graph nodes) of each subtree not yet given to a room nested
         # further in, and the graph nodes where the doorways of those rooms leave it
+        fans = _Fans(tree, parent, comps, comp_of, simple, stats, space, dw, cl,
+                     min_extent=min_extent)
         unclaimed: dict[int, _Side] = {}
         nodes_of: dict[int, set[int]] = {}
         ports_of: dict[int, list[int]] = {}
@@ -238,6 +249,10 @@ def bridge_doors(
             inner = br[0] if comp_of[br[0]] == node else br[1]
             room_like = (s.room_sized(res, min_extent)
                          and s.dwell >= min_dwell_share * dwell_per_m * s.length)
+            if room_like and parent[node] != root:
+                # lanes fanning out from a junction inside a room to single places (desks)
+                # are lanes of that room: a lone lane is no room when a sibling is one too
+                room_like = not fans.of_one_room(node)
             if room_like and ports:
                 # lanes that only lead on to rooms further in are a corridor, not a room:
                 # a room reaches beyond the way through it (as in :func:`pair_doors`)
@@ -254,6 +269,67 @@ def bridge_doors(
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
     out.sort(key=lambda c: c.p)
     return out
+
+
+class _Fans:
+    """Which bridge subtrees are single lanes fanning out from one junction (desk lanes).
+
+    A subtree is a *single lane* when all its lanes stay within ``LANE_REACH_M`` of the way
+    from its entry to its far end (:func:`_reach_beyond_way`); the tests are computed lazily
+    and cached, since only room-sized subtrees inside a room are asked about."""
+
+    def __init__(self, tree: nx.Graph, parent: dict[int, int], comps: list[list[int]],
+                 comp_of: dict[int, int], simple: nx.Graph, stats: list[_Side], space: Space,
+                 dwell: npt.NDArray[np.float64], clearance: npt.NDArray[np.float64], *,
+                 min_extent: float) -> None:
+        self.tree, self.parent, self.comps, self.comp_of = tree, parent, comps, comp_of
+        self.simple, self.stats, self.space = simple, stats, space
+        self.dwell, self.clearance, self.min_extent = dwell, clearance, min_extent
+        self._lane: dict[int, bool] = {}
+
+    def _children(self, n: int) -> list[int]:
+        return sorted(c for c in self.tree.neighbors(n) if self.parent.get(c) == n)
+
+    def _subtree(self, n: int) -> tuple[set[int], _Side]:
+        """Graph nodes and lane statistics of tree node *n*'s subtree with its bridge."""
+        nx_, res = self.space.shape[1], self.space.res
+        nodes: set[int] = set()
+        side = _Side()
+        stack = [n]
+        while stack:
+            k = stack.pop()
+            nodes |= set(self.comps[k])
+            side.add(self.stats[k])
+            for c in self._children(k):
+                e = self.simple.edges[self.tree.edges[k, c]["bridge"]]
+                side.add(_edge_side(e["pixels"], nx_, res, self.dwell, e["length"],
+                                    self.clearance))
+                stack.append(c)
+        e = self.simple.edges[self.tree.edges[self.parent[n], n]["bridge"]]
+        side.add(_edge_side(e["pixels"], nx_, res, self.dwell, e["length"], self.clearance))
+        return nodes, side
+
+    def single_lane(self, n: int) -> bool:
+        """Whether tree node *n*'s subtree is a room-sized single lane."""
+        if n not in self._lane:
+            nodes, side = self._subtree(n)
+            lane = side.room_sized(self.space.res, self.min_extent)
+            if lane:
+                br = self.tree.edges[self.parent[n], n]["bridge"]
+                entry = br[0] if self.comp_of[br[0]] == n else br[1]
+                dist = nx.single_source_dijkstra_path_length(self.simple.subgraph(nodes), entry,
+                                                             weight="length")
+                far = max(sorted(dist), key=dist.__getitem__)
+                lane = _reach_beyond_way(self.simple, nodes, [entry, far],
+                                         self.space.shape[1]) * self.space.res < LANE_REACH_M
+            self._lane[n] = lane
+        return self._lane[n]
+
+    def of_one_room(self, n: int) -> bool:
+        """Whether *n* is a single lane with a sibling single lane: both fan out in one room."""
+        if not self.single_lane(n):
+            return False
+        return any(self.single_lane(c) for c in self._children(self.parent[n]) if c != n)
 
 
 def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
