@@ -500,3 +500,48 @@ def test_lanes_fanning_out_to_desks_are_one_room() -> None:
     # the door is on the lane between the corridor and the junction (x 12.0–12.3 m)
     x, y = topo.doorways[0].midpoint
     assert 11.8 < x < 12.5 and 1.4 < y < 3.2, topo.doorways[0].midpoint
+
+
+def test_only_obstacles_smaller_than_a_room_inside_free_space_are_objects() -> None:
+    from treadmap.topology.walked import _objects
+
+    free = np.zeros((60, 100), dtype=bool)
+    free[5:55, 5:95] = True
+    free[20:27, 20:34] = False  # a table 2.1 m × 1 m (0.15 m pixels)
+    free[5:45, 60:62] = False  # a wall stub from the outer wall: not enclosed
+    free[30:34, 70:90] = False  # an enclosed partition 3 m long: no object either (≥ 3 m)
+    obj = _objects(free, 0.15, max_extent=3.0)
+    assert obj[20:27, 20:34].all()
+    assert not obj[5:45, 60:62].any()
+    assert not obj[30:34, 70:90].any()
+    assert not obj[0].any() and obj.sum() == 7 * 14
+
+
+def test_two_regions_reaching_one_opening_from_one_side_are_one_space() -> None:
+    from treadmap.topology.critical import CriticalPoint
+    from treadmap.topology.pipeline import _one_space_per_opening
+    from treadmap.topology.regions import Cut, Partition
+
+    # region 1 (a room) reached through one opening by two lanes seen apart: regions 2 and 3
+    rooms = np.zeros((20, 30), dtype=np.int32)
+    rooms[:, :10] = 1
+    rooms[:10, 12:] = 2
+    rooms[11:, 12:] = 3
+
+    def door(j: int) -> Cut:
+        cp = CriticalPoint(p=(j, 11), q1=(j - 3, 11), q2=(j + 3, 11), clearance=0.45,
+                           width=0.9, prominence=0.0, edge=(-1, -1, -1))
+        return Cut(point=cp, a=1, b=2 if j < 10 else 3, door=True)
+
+    part = Partition(candidates=rooms, rooms=rooms.copy(), cuts=[door(9), door(11)],
+                     doors=[0, 1], room_of=np.arange(4, dtype=np.int32))
+    _one_space_per_opening(part, 0.15, {1: 3.0, 2: 3.0, 3: 3.0})  # 0.3 m apart: one opening
+    assert sorted(np.unique(part.rooms).tolist()) == [0, 1, 2]
+    # both doorways now join the same two regions (one of them is dropped later, by
+    # _one_door_per_opening)
+    assert {(int(part.room_of[c.a]), int(part.room_of[c.b])) for c in part.cuts} == {(1, 2)}
+    apart = Partition(candidates=rooms, rooms=rooms.copy(), cuts=[door(2), door(17)],
+                      doors=[0, 1], room_of=np.arange(4, dtype=np.int32))
+    _one_space_per_opening(apart, 0.15, {1: 3.0, 2: 3.0, 3: 3.0})  # 2.25 m apart: two doors
+    assert sorted(np.unique(apart.rooms).tolist()) == [0, 1, 2, 3]
+    assert len(apart.doors) == 2

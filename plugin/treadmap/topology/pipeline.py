@@ -58,6 +58,8 @@ MIN_ROOM_EXTENT_M = 2.0
 #: Movement mode: the smallest thing people walk around (a table, Fig. 12); smaller holes in
 #: linked space are gaps between lanes.
 MIN_OBJECT_AREA_M2 = 0.5
+#: Movement mode: doorways closer than this are one opening (found once per lane through it).
+SAME_OPENING_M = 0.5
 #: Regions longer than this many widths (area / width²) are corridors.
 CORRIDOR_ELONGATION = 4.0
 
@@ -146,6 +148,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5,
                                  flow=line_flow(space, *line_pixels(cp, space.shape))))
             part.doors.append(len(part.cuts) - 1)
+        _one_space_per_opening(part, space.res, extent)
         # regions touching along well over a door's width are one room split at a lane branch
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
         for keep, drop in wide:
@@ -216,6 +219,39 @@ def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> 
             continue
         j, i = divmod(k, rooms.shape[1])
         _merge_region(part, int(rooms[idx[0, j, i], idx[1, j, i]]), lb, extent)
+    part.doors = [k for k in part.doors
+                  if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
+
+
+def _one_space_per_opening(part: Partition, res: float, extent: dict[int, float]) -> None:
+    """Merge regions reaching one opening from the same side (movement mode).
+
+    Two doorways within ``SAME_OPENING_M`` of each other that share a region are one opening:
+    the lanes beyond it were seen as separate pieces (a dead spot in the doorway, joined
+    across it one by one, :func:`~treadmap.topology.movement.gap_doors`), and the two regions
+    they lead to are one space."""
+    limit = SAME_OPENING_M / res
+    merged = True
+    while merged:
+        merged = False
+        doors = sorted(part.doors, key=lambda k: part.cuts[k].point.p)
+        for n1, k1 in enumerate(doors):
+            c1 = part.cuts[k1]
+            s1 = {int(part.room_of[c1.a]), int(part.room_of[c1.b])}
+            for k2 in doors[n1 + 1:]:
+                c2 = part.cuts[k2]
+                s2 = {int(part.room_of[c2.a]), int(part.room_of[c2.b])}
+                if len(s1) != 2 or len(s2) != 2 or len(s1 & s2) != 1:
+                    continue
+                if np.hypot(c1.point.p[0] - c2.point.p[0],
+                            c1.point.p[1] - c2.point.p[1]) > limit:
+                    continue
+                (x,), (y,) = s1 - s2, s2 - s1
+                _merge_region(part, min(x, y), max(x, y), extent)
+                merged = True
+                break
+            if merged:
+                break
     part.doors = [k for k in part.doors
                   if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
 

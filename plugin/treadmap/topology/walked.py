@@ -7,8 +7,8 @@ rest by no bridge, and stays merged with its neighbour. Closed over the gaps bet
 (narrower than ``WALK_GAP_M``), the same room's walked floor narrows at its door as a room on
 a map does; the map-mode segmentation (:func:`treadmap.topology.mapmode.map_partition`:
 clearance minima of the skeleton with the bottleneck test, paper §5 Fig. 11, wall
-continuations, corridor mouths) finds that door. Its doorways are added to the lane partition
-where one splits a region into two parts that each span a room and no doorway is already near.
+continuations, corridor mouths) finds that door. Its doorways no wider than a door are cut into
+the lane partition; a region falling into parts that each span a room is split at them.
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.regions import Cut, Partition, line_flow
 from treadmap.topology.space import Space, closed_over
 
-#: Gaps between lanes narrower than this are walked floor (a room's lanes lie closer; a wall
-#: between two lanes is a whole cell of 0.3 m and kept apart only where nobody crosses it).
+#: Gaps between lanes narrower than this are walked floor: a room's lanes lie closer. A thin
+#: wall with lanes along both faces closes over too — the walked floor only adds doorways to
+#: the lane partition, which keeps that wall.
 WALK_GAP_M = 0.9
 #: A doorway of walked space nearer than this to a doorway already found is the same door.
 SAME_DOOR_M = 1.0
@@ -40,6 +41,21 @@ def walked_floor(space: Space) -> Space:
                  links=space.links)
 
 
+def _objects(free: npt.NDArray[np.bool_], res: float, *,
+             max_extent: float) -> npt.NDArray[np.bool_]:
+    """Obstacles enclosed by free space and spanning less than *max_extent* metres: things
+    people walk around (a table, a pillar, an unwalked patch), not walls."""
+    lab, n = ndi.label(np.pad(~free, 1, constant_values=True), structure=np.ones((3, 3), bool))
+    lab = lab[1:-1, 1:-1]  # the padding joins every obstacle touching the edge into one
+    keep = np.zeros(n + 1, dtype=bool)
+    outer = set(np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])).tolist())
+    for k, box in enumerate(ndi.find_objects(lab), start=1):
+        if box is None or k in outer:
+            continue
+        keep[k] = _extent(lab[box] == k, res) < max_extent
+    return keep[lab]
+
+
 def _extent(mask: npt.NDArray[np.bool_], res: float) -> float:
     js, is_ = np.nonzero(mask)
     return float(np.hypot(js.max() - js.min() + 1, is_.max() - is_.min() + 1) * res)
@@ -47,7 +63,14 @@ def _extent(mask: npt.NDArray[np.bool_], res: float) -> float:
 
 def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_extent: float,
                           settings: TopologySettings | None = None) -> Partition:
-    """*part* with its regions split at the doorways of walked space (module docstring).
+    """*part* with its regions split at the doorways of walked floor (module docstring).
+
+    Every doorway of the walked floor's map-mode partition no wider than a door, not ending
+    on an object (an enclosed obstacle spanning less than 1.5 × *min_extent*: the passages
+    on either side of a table are no doors) and not within ``SAME_DOOR_M`` of a doorway of
+    *part* is cut into the lane raster at once; a region falling into two or more pieces
+    that each span *min_extent* is split into them (smaller pieces join the nearest of them),
+    and the walked doorways between the pieces become doorways.
 
     Parameters
     ----------
@@ -59,8 +82,8 @@ def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_ex
         The walked floor (:func:`walked_floor`) on the raster of *space*, made from all seen
         lanes: the specks too small to be space of their own are parts of the rooms' floor.
     min_extent : float, keyword-only
-        Both parts of a split region must span this much (metres, bounding-box diagonal): a
-        room, not a desk's corner.
+        Each part of a split region spans this much (metres, bounding-box diagonal): a room,
+        not a desk's corner.
     settings : TopologySettings or None, keyword-only
         Door width, smallest room and bottleneck ratio of the map-mode stages.
 
@@ -75,56 +98,76 @@ def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_ex
     from treadmap.topology.mapmode import map_partition
     from treadmap.topology.mapmode_walls import region_sides
 
+    door_width = float(getattr(settings, "door_width", 1.5)) if settings is not None else 1.5
     try:
-        _, mpart, *_ = map_partition(floor, settings=settings, what="walked space")
+        passable, mpart, *_ = map_partition(floor, settings=settings, what="walked space")
     except TopologyError:
         return part  # nothing a person fits through: no door to add
-    rooms = part.rooms.copy()
-    doors = [Cut(point=part.cuts[k].point, a=int(part.room_of[part.cuts[k].a]),
-                 b=int(part.room_of[part.cuts[k].b]), door=True,
-                 confidence=part.cuts[k].confidence, flow=part.cuts[k].flow)
-             for k in part.doors]
-    near = [d.point.p for d in doors]
-    split: set[int] = set()
-    nxt = int(rooms.max()) + 1
+    known = [part.cuts[k].point.p for k in part.doors]
     limit = SAME_DOOR_M / space.res
-    found = [mpart.cuts[k] for k in mpart.doors
-             if mpart.room_of[mpart.cuts[k].a] != mpart.room_of[mpart.cuts[k].b]]
-    for cut in sorted(found, key=lambda c: c.point.p):
-        cp: CriticalPoint = cut.point
-        if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in near):
+    beside = _objects(passable.free, space.res, max_extent=1.5 * min_extent)
+    lines = np.zeros(space.shape, dtype=bool)
+    found: list[CriticalPoint] = []
+    for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
+        cp = mpart.cuts[k].point
+        if mpart.room_of[mpart.cuts[k].a] == mpart.room_of[mpart.cuts[k].b]:
+            continue  # its two sides were merged later: no longer a doorway
+        if cp.width > door_width or beside[cp.q1] or beside[cp.q2]:
+            continue  # wider than a door, or a passage beside a table
+        if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in known):
             continue
-        rr, cc = line_pixels(cp, rooms.shape)
-        on = rooms[rr, cc]
-        on = on[on > 0]
-        if on.size == 0:
-            continue
-        lb = int(np.bincount(on).argmax())
-        region = rooms == lb
-        region[rr, cc] = False
-        lab, n = ndi.label(region, structure=_FOUR)
+        rr, cc = line_pixels(cp, space.shape)
+        lines[rr, cc] = True
+        found.append(cp)
+    if not found:
+        return part
+    rooms = part.rooms.copy()
+    nxt = int(rooms.max()) + 1
+    split: set[int] = set()
+    boxes = ndi.find_objects(part.rooms)
+    for lb in sorted(int(v) for v in np.unique(part.rooms[lines]) if v > 0):
+        box = boxes[lb - 1]
+        assert box is not None
+        mask = part.rooms[box] == lb
+        lab, n = ndi.label(mask & ~lines[box], structure=_FOUR)
         if n < 2:
-            continue  # the lanes pass around the line: it does not cut the region
-        sizes = np.bincount(lab.ravel())
-        sizes[0] = 0
-        big, second = (int(v) for v in np.argsort(-sizes, kind="stable")[:2])
-        if min(_extent(lab == big, space.res), _extent(lab == second, space.res)) < min_extent:
+            continue  # the lanes pass around the lines: they do not cut the region
+        sizes = np.bincount(lab.ravel(), minlength=n + 1)
+        big = [k for k in range(1, n + 1) if _extent(lab == k, space.res) >= min_extent]
+        if len(big) < 2:
             continue
-        rooms[lab == second] = nxt
-        split |= {lb, nxt}
-        doors.append(Cut(point=cp, a=lb, b=nxt, door=True, confidence=0.4,
-                         flow=line_flow(space, rr, cc)))
-        near.append(cp.p)
-        nxt += 1
+        big.sort(key=lambda k: (-int(sizes[k]), k))
+        seeds = np.zeros(mask.shape, dtype=np.int32)
+        for rank, k in enumerate(big):
+            seeds[lab == k] = lb if rank == 0 else nxt + rank - 1
+        nxt += len(big) - 1
+        # small pieces and the line pixels go to the nearest room-sized piece
+        _, idx = ndi.distance_transform_edt(seeds == 0, return_indices=True)
+        view = rooms[box]
+        view[mask] = seeds[idx[0], idx[1]][mask]
+        split |= {int(v) for v in np.unique(seeds) if v > 0}
     if not split:
         return part
     cuts: list[Cut] = []
-    for d in doors:
-        if d.a in split or d.b in split:
-            sides = region_sides(rooms, d.point)
+    for k in part.doors:
+        c = part.cuts[k]
+        a, b = int(part.room_of[c.a]), int(part.room_of[c.b])
+        if a in split or b in split:
+            sides = region_sides(rooms, c.point)
             if sides is not None:
-                d = Cut(point=d.point, a=sides[0], b=sides[1], door=True,
-                        confidence=d.confidence, flow=d.flow)
-        cuts.append(d)
+                a, b = sides
+        cuts.append(Cut(point=c.point, a=a, b=b, door=True, confidence=c.confidence,
+                        flow=c.flow))
+    joined = {(min(c.a, c.b), max(c.a, c.b)) for c in cuts}
+    for cp in sorted(found, key=lambda c: c.p):
+        sides = region_sides(rooms, cp)
+        if sides is None or sides[0] == sides[1] or not set(sides) & split:
+            continue
+        pair = (min(sides), max(sides))
+        if pair in joined:
+            continue
+        joined.add(pair)
+        cuts.append(Cut(point=cp, a=sides[0], b=sides[1], door=True, confidence=0.4,
+                        flow=line_flow(space, *line_pixels(cp, space.shape))))
     return Partition(candidates=rooms, rooms=rooms, cuts=cuts, doors=list(range(len(cuts))),
                      room_of=np.arange(int(rooms.max()) + 1, dtype=np.int32))
