@@ -48,7 +48,11 @@ from treadmap.topology.regions import (
 )
 from treadmap.topology.skeleton import Skeleton, skeleton_of
 from treadmap.topology.space import Space, closed_over
-from treadmap.topology.walked import split_at_walked_doors, walked_floor
+from treadmap.topology.walked import (
+    segment_walked_floor,
+    split_at_walked_doors,
+    walked_floor,
+)
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
@@ -155,8 +159,10 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             _merge_region(part, keep, drop, extent)
         _absorb_fragments(part, space.res, extent)
         _one_door_per_opening(part, space, door_width=door_width)
-        part = split_at_walked_doors(space, part, floor=floor, min_extent=MIN_ROOM_EXTENT_M,
-                                     settings=settings)
+        walked = segment_walked_floor(floor, settings=settings)
+        if walked is not None:
+            part = split_at_walked_doors(space, part, walked, min_extent=MIN_ROOM_EXTENT_M,
+                                         max_width=door_width)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
                                      max_clearance=door_width / 2), space.res)

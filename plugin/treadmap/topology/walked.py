@@ -13,6 +13,8 @@ the lane partition; a region falling into parts that each span a room is split a
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
@@ -41,6 +43,37 @@ def walked_floor(space: Space) -> Space:
                  links=space.links)
 
 
+@dataclass(slots=True)
+class WalkedFloor:
+    """The map-mode segmentation of walked floor (:func:`segment_walked_floor`).
+
+    Attributes
+    ----------
+    passable : Space
+        The walked floor a person fits through, as the map-mode stages ran on it.
+    partition : Partition
+        Its map-mode partition (doorways: clearance minima passing the bottleneck test, wall
+        continuations, corridor mouths).
+    """
+
+    passable: Space
+    partition: Partition
+
+
+def segment_walked_floor(floor: Space, *,
+                         settings: TopologySettings | None = None) -> WalkedFloor | None:
+    """Segment *floor* (:func:`walked_floor`) with the map-mode stages; None when no free
+    space of it is passable (nothing a person fits through)."""
+    # map mode builds on the pipeline module that calls this one: imported when used
+    from treadmap.topology.mapmode import map_partition
+
+    try:
+        passable, part, *_ = map_partition(floor, settings=settings, what="walked space")
+    except TopologyError:
+        return None
+    return WalkedFloor(passable=passable, partition=part)
+
+
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
              max_extent: float) -> npt.NDArray[np.bool_]:
     """Obstacles enclosed by free space and spanning less than *max_extent* metres: things
@@ -61,8 +94,8 @@ def _extent(mask: npt.NDArray[np.bool_], res: float) -> float:
     return float(np.hypot(js.max() - js.min() + 1, is_.max() - is_.min() + 1) * res)
 
 
-def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_extent: float,
-                          settings: TopologySettings | None = None) -> Partition:
+def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
+                          min_extent: float, max_width: float) -> Partition:
     """*part* with its regions split at the doorways of walked floor (module docstring).
 
     Every doorway of the walked floor's map-mode partition no wider than a door, not ending
@@ -78,14 +111,13 @@ def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_ex
         Linked space (movement mode); *part* labels its free pixels.
     part : Partition
         The lane partition (bridge, pair and gap doorways).
-    floor : Space, keyword-only
-        The walked floor (:func:`walked_floor`) on the raster of *space*, made from all seen
-        lanes: the specks too small to be space of their own are parts of the rooms' floor.
+    walked : WalkedFloor
+        The segmented walked floor (:func:`segment_walked_floor`) on the raster of *space*.
     min_extent : float, keyword-only
         Each part of a split region spans this much (metres, bounding-box diagonal): a room,
         not a desk's corner.
-    settings : TopologySettings or None, keyword-only
-        Door width, smallest room and bottleneck ratio of the map-mode stages.
+    max_width : float, keyword-only
+        A door's width: wider walked doorways are not used.
 
     Returns
     -------
@@ -94,25 +126,19 @@ def split_at_walked_doors(space: Space, part: Partition, *, floor: Space, min_ex
         regions, holding every doorway of *part* (sides re-read where a region was split) and
         the new ones (confidence 0.4, with their traffic).
     """
-    # map mode builds on the pipeline module that calls this one: imported when used
-    from treadmap.topology.mapmode import map_partition
     from treadmap.topology.mapmode_walls import region_sides
 
-    door_width = float(getattr(settings, "door_width", 1.5)) if settings is not None else 1.5
-    try:
-        passable, mpart, *_ = map_partition(floor, settings=settings, what="walked space")
-    except TopologyError:
-        return part  # nothing a person fits through: no door to add
+    mpart = walked.partition
     known = [part.cuts[k].point.p for k in part.doors]
     limit = SAME_DOOR_M / space.res
-    beside = _objects(passable.free, space.res, max_extent=1.5 * min_extent)
+    beside = _objects(walked.passable.free, space.res, max_extent=1.5 * min_extent)
     lines = np.zeros(space.shape, dtype=bool)
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
         cp = mpart.cuts[k].point
         if mpart.room_of[mpart.cuts[k].a] == mpart.room_of[mpart.cuts[k].b]:
             continue  # its two sides were merged later: no longer a doorway
-        if cp.width > door_width or beside[cp.q1] or beside[cp.q2]:
+        if cp.width > max_width or beside[cp.q1] or beside[cp.q2]:
             continue  # wider than a door, or a passage beside a table
         if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in known):
             continue
