@@ -3,7 +3,9 @@
 Public API
 ----------
 build_topology(ld, *, settings=None) -> Topology
-    Movement mode: Linkage Diagram → filled linked space → skeleton → critical lines → rooms.
+    Movement mode: Linkage Diagram → filled linked space → skeleton → doorways where the
+    lanes hang off the rest (bridges, pairs, dead-spot gaps) → regions, split further where
+    the lanes closed into walked floor narrow as a map does (:mod:`.walked`) → rooms.
 analyse_diagram(ld, *, settings=None) -> TopologyResult
     The same, returning every intermediate product (raster, skeleton, graphs, critical points,
     partition) for figures and routes; ``result.topology`` is what :func:`build_topology` returns.
