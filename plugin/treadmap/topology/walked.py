@@ -85,13 +85,15 @@ def _objects(free: npt.NDArray[np.bool_], res: float, *,
     for k, box in enumerate(ndi.find_objects(lab), start=1):
         if box is None or k in outer:
             continue
-        keep[k] = _extent(lab[box] == k, res) < max_extent
+        keep[k] = _box_extent(box, res) < max_extent
     return keep[lab]
 
 
-def _extent(mask: npt.NDArray[np.bool_], res: float) -> float:
-    js, is_ = np.nonzero(mask)
-    return float(np.hypot(js.max() - js.min() + 1, is_.max() - is_.min() + 1) * res)
+def _box_extent(box: tuple[slice, ...] | None, res: float) -> float:
+    """Bounding-box diagonal (metres) of a :func:`scipy.ndimage.find_objects` box."""
+    if box is None:
+        return 0.0
+    return float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)
 
 
 def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
@@ -159,7 +161,8 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
         if n < 2:
             continue  # the lanes pass around the lines: they do not cut the region
         sizes = np.bincount(lab.ravel(), minlength=n + 1)
-        big = [k for k in range(1, n + 1) if _extent(lab == k, space.res) >= min_extent]
+        spans = [_box_extent(b, space.res) for b in ndi.find_objects(lab)]
+        big = [k for k in range(1, n + 1) if spans[k - 1] >= min_extent]
         if len(big) < 2:
             continue
         big.sort(key=lambda k: (-int(sizes[k]), k))
