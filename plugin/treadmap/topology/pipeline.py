@@ -47,7 +47,7 @@ from treadmap.topology.regions import (
     stable_id,
 )
 from treadmap.topology.skeleton import Skeleton, skeleton_of
-from treadmap.topology.space import Space, closed_over
+from treadmap.topology.space import Space, box_extent, closed_over
 from treadmap.topology.walked import (
     segment_walked_floor,
     split_at_walked_doors,
@@ -179,11 +179,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
 
 def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
     """Bounding-box diagonal (metres) of every region label."""
-    out: dict[int, float] = {}
-    for k, box in enumerate(ndi.find_objects(rooms), start=1):
-        if box is not None:
-            out[k] = float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)
-    return out
+    return {k: box_extent(box, res)
+            for k, box in enumerate(ndi.find_objects(rooms), start=1) if box is not None}
 
 
 def _merge_region(part: Partition, keep: int, drop: int, extent: dict[int, float]) -> None:

@@ -83,3 +83,11 @@ def closed_over(mask: BoolArray, radius: int) -> BoolArray:
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
     closed = ndi.binary_closing(np.pad(mask, r + 1), structure=(xx * xx + yy * yy) <= r * r)
     return np.asarray(closed[r + 1:-r - 1, r + 1:-r - 1] | mask, dtype=bool)
+
+
+def box_extent(box: tuple[slice, ...] | None, res: float) -> float:
+    """Bounding-box diagonal (metres) of a :func:`scipy.ndimage.find_objects` box (0 for
+    None, a label with no pixel)."""
+    if box is None:
+        return 0.0
+    return float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)

@@ -13,7 +13,7 @@ the lane partition; a region falling into parts that each span a room is split a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -23,7 +23,7 @@ from treadmap.config import TopologySettings
 from treadmap.errors import TopologyError
 from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.regions import Cut, Partition, line_flow
-from treadmap.topology.space import Space, closed_over
+from treadmap.topology.space import Space, box_extent, closed_over
 
 #: Gaps between lanes narrower than this are walked floor: a room's lanes lie closer. A thin
 #: wall with lanes along both faces closes over too — the walked floor only adds doorways to
@@ -38,9 +38,7 @@ def walked_floor(space: Space) -> Space:
     """*space* with its free lanes closed over gaps narrower than ``WALK_GAP_M`` (same raster
     and movement layers)."""
     r = max(1, int(round(WALK_GAP_M / 2.0 / space.res)))
-    return Space(free=closed_over(space.free, r), res=space.res, x0=space.x0, y0=space.y0,
-                 flow=space.flow, dwell=space.dwell, z=space.z, observed=space.observed,
-                 links=space.links)
+    return replace(space, free=closed_over(space.free, r))
 
 
 @dataclass(slots=True)
@@ -85,15 +83,8 @@ def _objects(free: npt.NDArray[np.bool_], res: float, *,
     for k, box in enumerate(ndi.find_objects(lab), start=1):
         if box is None or k in outer:
             continue
-        keep[k] = _box_extent(box, res) < max_extent
+        keep[k] = box_extent(box, res) < max_extent
     return keep[lab]
-
-
-def _box_extent(box: tuple[slice, ...] | None, res: float) -> float:
-    """Bounding-box diagonal (metres) of a :func:`scipy.ndimage.find_objects` box."""
-    if box is None:
-        return 0.0
-    return float(np.hypot(box[0].stop - box[0].start, box[1].stop - box[1].start) * res)
 
 
 def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
@@ -161,7 +152,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
         if n < 2:
             continue  # the lanes pass around the lines: they do not cut the region
         sizes = np.bincount(lab.ravel(), minlength=n + 1)
-        spans = [_box_extent(b, space.res) for b in ndi.find_objects(lab)]
+        spans = [box_extent(b, space.res) for b in ndi.find_objects(lab)]
         big = [k for k in range(1, n + 1) if spans[k - 1] >= min_extent]
         if len(big) < 2:
             continue
