@@ -31,12 +31,12 @@ from treadmap.topology.critical import CriticalPoint
 from treadmap.topology.mapmode_walls import repartition
 from treadmap.topology.pipeline import CORRIDOR_ELONGATION
 from treadmap.topology.regions import Partition
+from treadmap.topology.space import FOUR
 
 #: Narrowest corridor looked for (metres).
 MIN_CORRIDOR_M = 0.6
 #: Successive disc radii of the opening grow by this factor.
 SCALE_STEP = 1.25
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 _EIGHT = np.ones((3, 3), dtype=bool)
 
 
@@ -105,9 +105,9 @@ def corridor_mouths(clearance: npt.NDArray[np.float64], part: Partition, res: fl
         tau = door_ratio * MIN_CORRIDOR_M / 2.0 / res
         while tau <= rho:
             body = body_of(region, cpx, tau)
-            lab, n = ndi.label(region & ~body, structure=_FOUR)
+            lab, n = ndi.label(region & ~body, structure=FOUR)
             sizes = np.bincount(lab.ravel(), minlength=n + 1)
-            grown = ndi.binary_dilation(body, structure=_FOUR)
+            grown = ndi.binary_dilation(body, structure=FOUR)
             for k in np.flatnonzero(sizes >= min_px).tolist():
                 if k == 0:
                     continue

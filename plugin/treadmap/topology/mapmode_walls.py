@@ -44,9 +44,8 @@ from skimage.morphology import skeletonize
 from treadmap.topology.critical import CriticalPoint
 from treadmap.topology.pipeline import DEFAULT_DOOR_RATIO
 from treadmap.topology.regions import Cut, Partition, UnionFind
-from treadmap.topology.space import Space
+from treadmap.topology.space import FOUR, Space
 
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A wall end's skeleton branch runs at least this far (metres) from the end: shorter ones are
 #: the jags of a scanned wall.  It also gives the wall end its direction.
 WALL_RADIUS_M = 0.5
@@ -322,7 +321,7 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
         if box is None:
             continue
         m = (rooms[box] == lb) & ~cutmask[box]
-        sub, n = ndi.label(m, structure=_FOUR)
+        sub, n = ndi.label(m, structure=FOUR)
         if n == 0:
             continue
         base = len(parent_room) - 1

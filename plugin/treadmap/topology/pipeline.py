@@ -47,14 +47,13 @@ from treadmap.topology.regions import (
     stable_id,
 )
 from treadmap.topology.skeleton import Skeleton, skeleton_of
-from treadmap.topology.space import Space, box_extent, closed_over
+from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
     segment_walked_floor,
     split_at_walked_doors,
     walked_floor,
 )
 
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
 DEFAULT_DOOR_RATIO = 1.5
 #: Movement mode: a region spanning less than this is a fragment of a room, not a room.
@@ -102,7 +101,7 @@ class TopologyResult:
 
 def drop_specks(space: Space, *, min_area_m2: float) -> Space:
     """Remove free components smaller than *min_area_m2*: noise, not space anyone can use."""
-    lab, n = ndi.label(space.free, structure=_FOUR)
+    lab, n = ndi.label(space.free, structure=FOUR)
     if n == 0:
         return space
     sizes = np.bincount(lab.ravel(), minlength=n + 1) * space.res * space.res

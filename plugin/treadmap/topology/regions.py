@@ -30,9 +30,7 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.skeleton import Skeleton
-from treadmap.topology.space import Space
-
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+from treadmap.topology.space import FOUR, Space
 
 
 @dataclass(slots=True)
@@ -79,7 +77,7 @@ def cut_regions(space: Space,
         rr, cc = line_pixels(c, shape)
         lines.append((rr, cc))
         cut[rr, cc] = False
-    lab, _ = ndi.label(cut, structure=_FOUR)
+    lab, _ = ndi.label(cut, structure=FOUR)
     cuts: list[Cut] = []
     for c, (rr, cc) in zip(points, lines, strict=True):
         # labels on the two sides of the line, sampled along its normal through p

@@ -16,6 +16,9 @@ from scipy import ndimage as ndi
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
+#: 4-connectivity for :func:`scipy.ndimage.label`: regions touch along an edge, not a corner
+#: (an 8-connected critical line blocks them).
+FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 
 
 @dataclass(slots=True)

@@ -23,7 +23,7 @@ from treadmap.config import TopologySettings
 from treadmap.errors import TopologyError
 from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.regions import Cut, Partition, line_flow
-from treadmap.topology.space import Space, box_extent, closed_over
+from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 
 #: Gaps between lanes narrower than this are walked floor: a room's lanes lie closer. A thin
 #: wall with lanes along both faces closes over too — the walked floor only adds doorways to
@@ -31,7 +31,6 @@ from treadmap.topology.space import Space, box_extent, closed_over
 WALK_GAP_M = 0.9
 #: A doorway of walked space nearer than this to a doorway already found is the same door.
 SAME_DOOR_M = 1.0
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 
 
 def walked_floor(space: Space) -> Space:
@@ -148,7 +147,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
         box = boxes[lb - 1]
         assert box is not None
         mask = part.rooms[box] == lb
-        lab, n = ndi.label(mask & ~lines[box], structure=_FOUR)
+        lab, n = ndi.label(mask & ~lines[box], structure=FOUR)
         if n < 2:
             continue  # the lanes pass around the lines: they do not cut the region
         sizes = np.bincount(lab.ravel(), minlength=n + 1)
