@@ -502,6 +502,42 @@ def test_lanes_fanning_out_to_desks_are_one_room() -> None:
     assert 11.8 < x < 12.5 and 1.4 < y < 3.2, topo.doorways[0].midpoint
 
 
+def _room_of_two_desk_groups() -> Space:
+    """A corridor lane with one room off it: a lane through the door to a junction 1.7 m inside,
+    from where two lanes run 3 m to a group of two desks each (a Y of desk lanes 3 m apart) —
+    an office with its desks in two groups."""
+    from skimage.draw import line
+
+    free = np.zeros((80, 300), dtype=bool)
+    free[8:10, 10:290] = True  # the corridor lane, 42 m: more lanes than the room's
+    free[9:21, 84:86] = True  # through the door to the junction
+
+    def lane(j0: int, i0: int, j1: int, i1: int) -> None:
+        rr, cc = line(j0, i0, j1, i1)
+        free[rr, cc] = True
+        free[rr, cc - 1] = True
+        # a person stepping aside a metre down the lane (as in _desk_lanes_fanning_out)
+        free[rr[7]:rr[7] + 2, cc[7] + 1:cc[7] + 5] = True
+
+    for side in (-1, 1):
+        lane(20, 85, 34, 85 + 16 * side)
+        for desk in (-10, 10):
+            lane(34, 85 + 16 * side, 56, 85 + 16 * side + desk)
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_desk_groups_off_a_short_lobby_of_lanes_are_one_room() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # each group's lanes span a room, but the lanes joining them to the door are 1.7 m long:
+    # too short for a corridor with two doors along it, so the room's door is where they enter
+    topo = analyse(_room_of_two_desk_groups(), mode="movement").topology
+    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    assert len(topo.doorways) == 1
+    x, y = topo.doorways[0].midpoint
+    assert 12.4 < x < 12.9 and 1.4 < y < 3.2, topo.doorways[0].midpoint
+
+
 def test_only_obstacles_smaller_than_a_room_inside_free_space_are_objects() -> None:
     from treadmap.topology.walked import _objects
 

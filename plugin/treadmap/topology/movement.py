@@ -13,6 +13,10 @@ off is room-like:
   where every seldom-walked lane is kept, the dwell test only rejected real rooms),
 * and, after removing rooms nested further in, what remains still satisfies both and reaches
   beyond the way through it to those rooms (a lane leading to a room is not a room itself).
+  Where it does not, but what remains and the bridge span less than two rooms
+  (``2 * min_extent``) — too short for a corridor with doors along it — the rooms further in
+  are branches of one room entered here (a door, then the lanes to each group of desks): the
+  doorway is this bridge.
 
 Lanes fanning out from a junction inside a room to single places — a desk each, walked
 straight from the door — are bridges too, and each spans a room's extent. A room-sized subtree
@@ -213,7 +217,7 @@ def bridge_doors(
     total_dwell = float(dw[np.unique(np.concatenate(
         [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
     dwell_per_m = total_dwell / max(total_len, 1e-9)
-    out: list[CriticalPoint] = []
+    out: list[CriticalPoint | None] = []
     for root_set in nx.connected_components(tree):
         root = _hub(tree, sorted(root_set), [s.length for s in stats])
         order = list(nx.dfs_postorder_nodes(tree, source=root))
@@ -227,6 +231,7 @@ def bridge_doors(
         unclaimed: dict[int, _Side] = {}
         nodes_of: dict[int, set[int]] = {}
         ports_of: dict[int, list[int]] = {}
+        cuts_in: dict[int, list[int]] = {}  # indices into *out* of the doorways in a subtree
         for node in order:
             s = _Side()
             s.add(stats[node])
@@ -258,6 +263,23 @@ def bridge_doors(
                 # a room reaches beyond the way through it (as in :func:`pair_doors`)
                 room_like = _reach_beyond_way(simple, own, [inner, *ports], nx_) * res \
                     >= min_extent / 2
+            nested = [k for ch in sorted(tree.neighbors(node)) if parent.get(ch) == node
+                      for k in cuts_in.get(ch, [])]
+            cuts_in[node] = nested
+            if not room_like and nested:
+                # the lanes from this bridge's door to the rooms found further in
+                lobby = _Side()
+                lobby.add(s)
+                e = simple.edges[br]
+                lobby.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
+            if (not room_like and nested and lobby.extent(res) < 2.0 * min_extent
+                    and fans.room(node)):
+                # the rooms found further in hang off a lobby of lanes smaller than two rooms
+                # side by side — too short for a corridor with doors along it: they are
+                # branches of one room entered here (a door, then the lanes to each desk)
+                for k in nested:
+                    out[k] = None
+                room_like = True
             if room_like:
                 pix = simple.edges[br]["pixels"]
                 outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
@@ -266,9 +288,11 @@ def bridge_doors(
                 cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
                 if cp is not None:
                     out.append(cp)
+                    cuts_in[node] = [len(out) - 1]
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
-    out.sort(key=lambda c: c.p)
-    return out
+    found = [c for c in out if c is not None]
+    found.sort(key=lambda c: c.p)
+    return found
 
 
 class _Fans:
@@ -324,6 +348,14 @@ class _Fans:
                                          self.space.shape[1]) * self.space.res < LANE_REACH_M
             self._lane[n] = lane
         return self._lane[n]
+
+    def room(self, n: int) -> bool:
+        """Whether tree node *n*'s whole subtree (nested rooms included) is room-sized and not
+        a desk lane of a room above it (:meth:`of_one_room`; not asked of the root's children)."""
+        _nodes, side = self._subtree(n)
+        if not side.room_sized(self.space.res, self.min_extent):
+            return False
+        return self.parent[self.parent[n]] == -1 or not self.of_one_room(n)
 
     def of_one_room(self, n: int) -> bool:
         """Whether *n* is a single lane with a sibling single lane: both fan out in one room."""
