@@ -538,6 +538,44 @@ def test_desk_groups_off_a_short_lobby_of_lanes_are_one_room() -> None:
     assert 12.4 < x < 12.9 and 1.4 < y < 3.2, topo.doorways[0].midpoint
 
 
+def _lane_splitting_in_two(half_angle_deg: float) -> Space:
+    """A corridor lane; a lane 4.5 m up from it to a junction; from there two lanes 4 m long,
+    *half_angle_deg* either side of straight on, each ending across a desk row (a 3 m cross
+    lane, so neither is a single lane)."""
+    from skimage.draw import line
+
+    free = np.zeros((110, 300), dtype=bool)
+    free[8:10, 10:290] = True  # the corridor lane, 42 m: the root of the bridge tree
+    free[9:40, 150:152] = True  # 4.5 m up to the junction at row 39
+
+    def lane(j0: int, i0: int, j1: int, i1: int) -> None:
+        rr, cc = line(j0, i0, j1, i1)
+        free[rr, cc] = True
+        free[rr, cc + 1] = True
+
+    for side in (-1, 1):
+        a = np.radians(half_angle_deg) * side
+        j1, i1 = round(39 + 27 * np.cos(a)), round(151 + 27 * np.sin(a))
+        lane(39, 151, j1, i1)
+        # the desk row, across the lane at its end
+        lane(j1 - round(10 * np.sin(a)), i1 + round(10 * np.cos(a)),
+             j1 + round(10 * np.sin(a)), i1 - round(10 * np.cos(a)))
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_lanes_forking_ahead_are_one_room_and_lanes_branching_aside_are_not() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # a Y (each branch 30° off the way in): people parting for two desk rows in one room
+    fork = analyse(_lane_splitting_in_two(30.0), mode="movement").topology
+    assert len(fork.regions) == 2, [(r.id, r.area_m2) for r in fork.regions]
+    assert len(fork.doorways) == 1
+    # a T (90°): a way along two rooms, one off each side, stays three regions
+    tee = analyse(_lane_splitting_in_two(90.0), mode="movement").topology
+    assert len(tee.regions) == 3, [(r.id, r.area_m2) for r in tee.regions]
+    assert len(tee.doorways) == 2
+
+
 def test_only_obstacles_smaller_than_a_room_inside_free_space_are_objects() -> None:
     from treadmap.topology.walked import _objects
 

@@ -23,6 +23,10 @@ straight from the door — are bridges too, and each spans a room's extent. A ro
 that is a *single lane* (all of it within ``LANE_REACH_M`` of the way from its entry to its far
 end) and has a single-lane sibling at the same junction, below the root, is a lane of the room
 that junction lies in, not a room (:class:`_Fans`); the room's doorway is where the lanes enter.
+People walk straight across open floor, so lanes that *fork ahead* — a junction reached by one
+lane, where this subtree and a sibling both leave within ``FORK_DEG`` of the way in — part for
+different places in one space; a room off a way is entered by a branch to the side
+(:meth:`_Fans.forks_ahead`).
 
 Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks between rooms
 pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
@@ -61,6 +65,11 @@ from treadmap.topology.space import Space
 
 #: A single lane (one walk to one place) stays within this of its way: half a door width.
 LANE_REACH_M = 0.75
+#: Lanes forking ahead: both branches keep within this of the way in (a symmetric three-way
+#: split is 60° either side; a branch into a room off a corridor turns about 90°).
+FORK_DEG = 60.0
+#: A lane's heading at a junction is measured over this length of it.
+HEADING_M = 1.0
 
 
 @dataclass(slots=True)
@@ -258,6 +267,10 @@ def bridge_doors(
                 # lanes fanning out from a junction inside a room to single places (desks)
                 # are lanes of that room: a lone lane is no room when a sibling is one too
                 room_like = not fans.of_one_room(node)
+            if room_like and parent[node] != root:
+                # people walk straight across open floor: where lanes fork ahead of the way in,
+                # they part for different places in one room; a door is off to the side
+                room_like = not fans.forks_ahead(node)
             if room_like and ports:
                 # lanes that only lead on to rooms further in are a corridor, not a room:
                 # a room reaches beyond the way through it (as in :func:`pair_doors`)
@@ -356,6 +369,37 @@ class _Fans:
         if not side.room_sized(self.space.res, self.min_extent):
             return False
         return self.parent[self.parent[n]] == -1 or not self.of_one_room(n)
+
+    def _heading(self, br: tuple[int, int], at: int) -> npt.NDArray[np.float64]:
+        """Direction (pixels) of bridge *br* leaving graph node *at*, over ``HEADING_M``."""
+        pix = np.asarray(self.simple.edges[br]["pixels"])
+        if int(pix[-1]) == at:
+            pix = pix[::-1]
+        k = min(len(pix) - 1, max(1, int(round(HEADING_M / self.space.res))))
+        nx_ = self.space.shape[1]
+        return np.subtract(divmod(int(pix[k]), nx_), divmod(int(pix[0]), nx_)).astype(np.float64)
+
+    def forks_ahead(self, n: int) -> bool:
+        """Whether *n* and a sibling both leave their junction within ``FORK_DEG`` of the
+        heading of the lane that comes into it (a fork of lanes, not a branch to the side).
+
+        Asked only where the junction is a single graph node reached by a bridge from the
+        root's side; a junction inside a mesh of lanes has no one way in."""
+        p = self.parent[n]
+        if self.parent.get(p, -1) < 0 or len(self.comps[p]) != 1:
+            return False
+        at = self.comps[p][0]
+        way_in = -self._heading(self.tree.edges[self.parent[p], p]["bridge"], at)
+
+        def ahead(c: int) -> bool:
+            out = self._heading(self.tree.edges[p, c]["bridge"], at)
+            norm = float(np.hypot(*way_in) * np.hypot(*out))
+            if norm == 0.0:
+                return False
+            cos = float(np.dot(way_in, out)) / norm
+            return bool(cos > np.cos(np.radians(FORK_DEG)))
+
+        return ahead(n) and any(ahead(c) for c in self._children(p) if c != n)
 
     def of_one_room(self, n: int) -> bool:
         """Whether *n* is a single lane with a sibling single lane: both fan out in one room."""
