@@ -280,19 +280,18 @@ def bridge_doors(
                       for k in cuts_in.get(ch, [])]
             cuts_in[node] = nested
             if not room_like and nested:
-                # the lanes from this bridge's door to the rooms found further in
+                # the lanes from this bridge's door to the rooms found further in: when they
+                # span less than two rooms side by side — too short for a corridor with doors
+                # along it — those rooms are branches of one room entered here (a door, then
+                # the lanes to each group of desks)
                 lobby = _Side()
                 lobby.add(s)
                 e = simple.edges[br]
                 lobby.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
-            if (not room_like and nested and lobby.extent(res) < 2.0 * min_extent
-                    and fans.room(node)):
-                # the rooms found further in hang off a lobby of lanes smaller than two rooms
-                # side by side — too short for a corridor with doors along it: they are
-                # branches of one room entered here (a door, then the lanes to each desk)
-                for k in nested:
-                    out[k] = None
-                room_like = True
+                if lobby.extent(res) < 2.0 * min_extent and fans.room(node):
+                    for k in nested:
+                        out[k] = None
+                    room_like = True
             if room_like:
                 pix = simple.edges[br]["pixels"]
                 outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
@@ -309,7 +308,9 @@ def bridge_doors(
 
 
 class _Fans:
-    """Which bridge subtrees are single lanes fanning out from one junction (desk lanes).
+    """Tests on bridge subtrees for :func:`bridge_doors`: single lanes fanning out from one
+    junction (desk lanes) and lanes forking ahead of the way in are lanes of one room, not
+    rooms; and whether a whole subtree, rooms nested in it included, is room-sized.
 
     A subtree is a *single lane* when all its lanes stay within ``LANE_REACH_M`` of the way
     from its entry to its far end (:func:`_reach_beyond_way`); the tests are computed lazily
@@ -363,8 +364,8 @@ class _Fans:
         return self._lane[n]
 
     def room(self, n: int) -> bool:
-        """Whether tree node *n*'s whole subtree (nested rooms included) is room-sized and not
-        a desk lane of a room above it (:meth:`of_one_room`; not asked of the root's children)."""
+        """Whether tree node *n*'s whole subtree (nested rooms included) is room-sized and,
+        below the root's children, not a desk lane of a room above it (:meth:`of_one_room`)."""
         _nodes, side = self._subtree(n)
         if not side.room_sized(self.space.res, self.min_extent):
             return False
