@@ -472,22 +472,30 @@ def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows(
     assert 5.6 < x < 7.3 and 2.6 < y < 3.7, door.midpoint
 
 
+def _draw_lane(free: np.ndarray, start: tuple[int, int], end: tuple[int, int], *,
+               beside: int = -1, spur_at: int | None = None) -> None:
+    """Draw a straight lane 2 px wide (the second pixel *beside* it in x) from *start* to
+    *end* (``(j, i)`` pixels) into *free*; with *spur_at*, a short spur off it that many
+    pixels down the lane: a person stepping aside, so the lane leaves its junction as a lane
+    of its own (a bridge subtree), as on real sightings."""
+    from skimage.draw import line
+
+    rr, cc = line(*start, *end)
+    free[rr, cc] = True
+    free[rr, cc + beside] = True
+    if spur_at is not None:
+        free[rr[spur_at]:rr[spur_at] + 2, cc[spur_at] + 1:cc[spur_at] + 5] = True
+
+
 def _desk_lanes_fanning_out() -> Space:
     """A corridor lane with one room off it: a lane through the door to a junction 1.7 m inside,
     from where three straight lanes (2 px at 0.15 m) fan out 4 m to three desks — how people
     walk into an office with three desks."""
-    from skimage.draw import line
-
     free = np.zeros((60, 160), dtype=bool)
     free[8:10, 10:150] = True  # the corridor lane
     free[9:21, 80:82] = True  # through the door to the junction
-    for j1, i1 in ((46, 52), (50, 81), (46, 110)):
-        rr, cc = line(20, 81, j1, i1)
-        free[rr, cc] = True
-        free[rr, cc - 1] = True
-        # a person stepping aside 1.2 m down the lane: a short spur off it, so the lane leaves
-        # the junction as a lane of its own (a bridge subtree), as on real sightings
-        free[rr[8]:rr[8] + 2, cc[8] + 1:cc[8] + 5] = True
+    for desk in ((46, 52), (50, 81), (46, 110)):
+        _draw_lane(free, (20, 81), desk, spur_at=8)  # the person steps aside 1.2 m down
     return Space(free=free, res=0.15, dwell=free.astype(np.float64))
 
 
@@ -506,23 +514,14 @@ def _room_of_two_desk_groups() -> Space:
     """A corridor lane with one room off it: a lane through the door to a junction 1.7 m inside,
     from where two lanes run 3 m to a group of two desks each (a Y of desk lanes 3 m apart) —
     an office with its desks in two groups."""
-    from skimage.draw import line
-
     free = np.zeros((80, 300), dtype=bool)
     free[8:10, 10:290] = True  # the corridor lane, 42 m: more lanes than the room's
     free[9:21, 84:86] = True  # through the door to the junction
-
-    def lane(j0: int, i0: int, j1: int, i1: int) -> None:
-        rr, cc = line(j0, i0, j1, i1)
-        free[rr, cc] = True
-        free[rr, cc - 1] = True
-        # a person stepping aside a metre down the lane (as in _desk_lanes_fanning_out)
-        free[rr[7]:rr[7] + 2, cc[7] + 1:cc[7] + 5] = True
-
     for side in (-1, 1):
-        lane(20, 85, 34, 85 + 16 * side)
+        group = (34, 85 + 16 * side)
+        _draw_lane(free, (20, 85), group, spur_at=7)  # stepping aside a metre down the lane
         for desk in (-10, 10):
-            lane(34, 85 + 16 * side, 56, 85 + 16 * side + desk)
+            _draw_lane(free, group, (56, group[1] + desk), spur_at=7)
     return Space(free=free, res=0.15, dwell=free.astype(np.float64))
 
 
@@ -542,24 +541,16 @@ def _lane_splitting_in_two(half_angle_deg: float) -> Space:
     """A corridor lane; a lane 4.5 m up from it to a junction; from there two lanes 4 m long,
     *half_angle_deg* either side of straight on, each ending across a desk row (a 3 m cross
     lane, so neither is a single lane)."""
-    from skimage.draw import line
-
     free = np.zeros((110, 300), dtype=bool)
     free[8:10, 10:290] = True  # the corridor lane, 42 m: the root of the bridge tree
     free[9:40, 150:152] = True  # 4.5 m up to the junction at row 39
-
-    def lane(j0: int, i0: int, j1: int, i1: int) -> None:
-        rr, cc = line(j0, i0, j1, i1)
-        free[rr, cc] = True
-        free[rr, cc + 1] = True
-
     for side in (-1, 1):
         a = np.radians(half_angle_deg) * side
         j1, i1 = round(39 + 27 * np.cos(a)), round(151 + 27 * np.sin(a))
-        lane(39, 151, j1, i1)
+        _draw_lane(free, (39, 151), (j1, i1), beside=1)
         # the desk row, across the lane at its end
-        lane(j1 - round(10 * np.sin(a)), i1 + round(10 * np.cos(a)),
-             j1 + round(10 * np.sin(a)), i1 - round(10 * np.cos(a)))
+        _draw_lane(free, (j1 - round(10 * np.sin(a)), i1 + round(10 * np.cos(a))),
+                   (j1 + round(10 * np.sin(a)), i1 - round(10 * np.cos(a))), beside=1)
     return Space(free=free, res=0.15, dwell=free.astype(np.float64))
 
 
