@@ -2,27 +2,29 @@
 // rebuilding a Topology from the graph.
 // Parameters: $epoch (epoch id). Returns one row {epoch, validFrom, validTo, spaces, doorways,
 // objects, waypoints, paths} (lists of maps) or no row for an unknown/incomplete epoch.
+// The live version is read once (see spaces.cypher).
 MATCH (e:Epoch {id: $epoch}) WHERE e.complete
-CALL (e) {
-  MATCH (s:Space)-[:IN_EPOCH]->(e) WHERE s.version = e.version
+WITH e, e.version AS version
+CALL (e, version) {
+  MATCH (s:Space)-[:IN_EPOCH]->(e) WHERE s.version = version
   RETURN collect(s {.id, .label, .kind, .areaM2, .confidence, .polygon, .stats}) AS spaces
 }
-CALL (e) {
-  MATCH (d:Doorway)-[:IN_EPOCH]->(e) WHERE d.version = e.version
+CALL (e, version) {
+  MATCH (d:Doorway)-[:IN_EPOCH]->(e) WHERE d.version = version
   RETURN collect(d {.id, .line, .widthM, .clearanceM, .confidence, .flow, .spaces,
                     x: d.position.x, y: d.position.y}) AS doorways
 }
-CALL (e) {
-  MATCH (o:Object)-[:IN_EPOCH]->(e) WHERE o.version = e.version
+CALL (e, version) {
+  MATCH (o:Object)-[:IN_EPOCH]->(e) WHERE o.version = version
   RETURN collect(o {.id, .kind, .polygon, .sizeM, .orientationDeg, .meanHeightM, .space,
                     x: o.position.x, y: o.position.y}) AS objects
 }
-CALL (e) {
-  MATCH (w:Waypoint)-[:IN_EPOCH]->(e) WHERE w.version = e.version
+CALL (e, version) {
+  MATCH (w:Waypoint)-[:IN_EPOCH]->(e) WHERE w.version = version
   RETURN collect(w {.id, .clearanceM, .space, x: w.position.x, y: w.position.y}) AS waypoints
 }
-CALL (e) {
-  MATCH (a:Waypoint)-[:IN_EPOCH]->(e) WHERE a.version = e.version
+CALL (e, version) {
+  MATCH (a:Waypoint)-[:IN_EPOCH]->(e) WHERE a.version = version
   MATCH (a)-[p:PATH]->(b:Waypoint)
   RETURN collect({key: p.key, source: a.id, target: b.id, lengthM: p.lengthM,
                   minClearanceM: p.minClearanceM, line: p.line}) AS paths

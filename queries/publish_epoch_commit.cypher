@@ -2,7 +2,9 @@
 // live version flips to $version, and when the epoch is not older than the current one (by
 // validTo, then id) the (:Current {name:'world'}) pointer moves to it and it is chained after
 // the previously current epoch by [:NEXT] (unless either is already chained). Publishing an
-// older epoch (a late, pending one) completes it without making it current.
+// older epoch (a late, pending one) completes it without making it current. The version it
+// replaces becomes e.previousVersion: its content stays until the epoch is published again, so
+// that a read which took the old version just before the flip still finds all of it.
 // Parameters: $epoch, $version, $validFrom, $validTo, $counts (map), $digest, $publishedAt,
 // $maxRadiusM (largest centroid-to-bbox-corner distance of a space: where_candidates uses it).
 // Returns one row {epoch, previous, current}.
@@ -19,6 +21,8 @@ FOREACH (_ IN CASE WHEN newest AND prev IS NOT NULL AND prev <> e
 FOREACH (_ IN CASE WHEN newest AND old IS NOT NULL AND prev <> e THEN [1] ELSE [] END |
          DELETE old)
 FOREACH (_ IN CASE WHEN newest THEN [1] ELSE [] END | MERGE (cur)-[:IS]->(e))
+SET e.previousVersion = CASE WHEN e.version IS NOT NULL AND e.version <> $version
+                             THEN e.version ELSE e.previousVersion END
 SET e.version = $version, e.key = $epoch + '#' + $version, e.complete = true,
     e.validFrom = $validFrom, e.validTo = $validTo, e.digest = $digest,
     e.publishedAt = $publishedAt, e.maxRadiusM = $maxRadiusM, e += $counts

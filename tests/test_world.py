@@ -103,16 +103,29 @@ def test_republish_changed_content_replaces_it(world_client: world.WorldClient) 
     res = publish(world_client, topo)
     assert res.changed and res.version != first["key"].split("#")[1]
     assert not world_client.can_reach("A", "C").reachable
-    # the superseded version is gone: only the new version's elements remain
-    keys = [json.loads(line)["props"].get("key", "") for line in world_client.dump()]
-    assert not [k for k in keys if f"#{first['key'].split('#')[1]}:" in k]
     assert len(world_client.epochs()) == 1
+
+    def versions() -> set[str]:
+        rows = (json.loads(line)["props"] for line in world_client.dump())
+        return {r["version"] for r in rows if "version" in r and "id" in r and "key" in r}
+
+    v1, v2 = first["key"].split("#")[1], res.version
+    # the replaced version is kept whole for reads that took it just before the flip
+    assert versions() == {v1, v2}
+    # publishing it back reuses it (only the pointer flips) and keeps the one it replaces
+    back = publish(world_client, corridor_building())
+    assert back.changed and back.version == v1 and versions() == {v1, v2}
+    assert world_client.can_reach("A", "C").reachable
+    # a third content: the oldest superseded version is deleted
+    publish(world_client, corridor_building(table_at=1.5))
+    assert versions() == {v1, world_client.current_epoch()["key"].split("#")[1]}
 
 
 def test_interrupted_publish_is_invisible_and_recovers(world_client: world.WorldClient) -> None:
     """A publish killed after some batches: readers see the old content; the next publish
     yields exactly the graph of an undisturbed one."""
     new = corridor_building(door_b_c=False)
+    publish(world_client, corridor_building())
     publish(world_client, new)
     undisturbed = stable_dump(world_client)
     world_client.wipe()
@@ -261,9 +274,11 @@ def test_readers_never_see_half_an_epoch(world_client: world.WorldClient) -> Non
     t = threading.Thread(target=reader)
     t.start()
     try:
-        world_client.publish(big, epoch="2026-01-01_2026-01-27", valid_from="2026-01-01",
-                             valid_to="2026-01-27", batch=50)
-        publish(world_client, small)
+        # flips both ways, twice: the second round publishes back the kept previous version
+        for _ in range(2):
+            world_client.publish(big, epoch="2026-01-01_2026-01-27", valid_from="2026-01-01",
+                                 valid_to="2026-01-27", batch=50)
+            publish(world_client, small)
     finally:
         stop.set()
         t.join(timeout=60)

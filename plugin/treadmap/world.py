@@ -574,8 +574,11 @@ class WorldClient:
 
         The content is written in batches under a new version key while readers still see the
         previous content, then one transaction flips the epoch's version and the ``Current``
-        pointer; superseded content is deleted afterwards. Publishing identical content again
-        changes nothing (``changed`` is ``False``).
+        pointer. Every read query takes the live version once, so it sees one version whole; the
+        version just replaced is kept until the epoch is published again (a read that took it just
+        before the flip still finds all of it, and publishing it back only flips the pointer), and
+        older superseded content is deleted. Publishing identical content again changes nothing
+        (``changed`` is ``False``).
 
         Parameters
         ----------
@@ -617,7 +620,10 @@ class WorldClient:
                 # the same content is live already (and would not become current): no-op
                 return PublishResult(info.epoch, version, False, counts,
                                      time.perf_counter() - t0)
-            already = bool(state and state[0]["version"] == version and state[0]["complete"])
+            # the content is written already when it is the live version (of an epoch that now
+            # becomes current) or the previous one, kept whole for readers (see the commit)
+            already = bool(state and state[0]["complete"]
+                           and version in (state[0]["version"], state[0]["previousVersion"]))
             if not already:
                 self._write(session, "publish_epoch_stage", **base)
                 while self._write(session, "publish_epoch_purge", epoch=info.epoch,
