@@ -405,17 +405,22 @@ def test_doorway_carries_the_traffic_through_it() -> None:
     assert door.flow >= passes / 3  # one lane through a 0.9 m door carries most of them
 
 
-def _lanes_off_a_corridor() -> Space:
+def _lanes_off_a_corridor(*, door_lane_px: int = 2,
+                          speck: tuple[int, int] | None = None) -> Space:
     """Walking lanes (2 px at 0.15 m) of three rooms, each a net of loops 3.6 m across, hanging
-    by a spur off one straight corridor lane between the outer two — a single-lane corridor."""
+    by a spur (*door_lane_px* wide) off one straight corridor lane between the outer two — a
+    single-lane corridor. *speck*: one pixel of the space never linked (a positioning blip)."""
     free = np.zeros((50, 170), dtype=bool)
     free[8:10, 27:149] = True  # the corridor lane, ending 0.75 m past the outer spurs
     for c in (20, 75, 130):
-        free[9:22, c + 12:c + 14] = True  # the lane through the door
+        w0 = c + 13 - (door_lane_px + 1) // 2
+        free[9:22, w0:w0 + door_lane_px] = True  # the lane through the door
         for k in range(0, 25, 6):
             free[22 + k:24 + k, c:c + 26] = True  # the room's lanes: a grid
         for k in range(0, 27, 6):
             free[22:46, c + k:c + k + 2] = True
+    if speck is not None:
+        free[speck] = False
     return Space(free=free, res=0.15, dwell=free.astype(np.float64))
 
 
@@ -433,6 +438,54 @@ def test_single_lane_corridor_is_one_region_with_the_rooms_off_it() -> None:
                        strict=True):
         assert corridor.id in door.connects
         assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4
+
+
+def test_a_speck_in_the_lane_through_a_door_leaves_the_room_apart() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # one never-linked cell anywhere in a 0.9 m door lane: the doorway line must still part
+    # the room from the corridor, not end on the speck with the way going round it
+    for j in range(12, 20):
+        for i in range(86, 90):
+            topo = analyse(_lanes_off_a_corridor(door_lane_px=6, speck=(j, i)),
+                           mode="movement").topology
+            kinds = sorted(r.kind for r in topo.regions)
+            assert kinds == ["corridor", "room", "room", "room"], (j, i, kinds)
+            assert len(topo.doorways) == 3, (j, i)
+
+
+# Linked space round a doorway line of office_c (simulated week, seed 1): the lane passes a
+# wall of blips; the line q1 (8, 9) – p (7, 10) – q2 (5, 10) runs bent along the lane.
+_BENT_LINE_PATCH = """\
+.....................
+.........###.#####...
+.....................
+.......#####.........
+.....................
+#######..###..#######
+########.....########
+#########...#########
+##########.##########
+##########..#########
+##########...########
+#########.....#######
+########.............
+#######......#..#####
+######.......#.######"""
+
+
+def test_a_bent_line_that_parts_space_is_a_cut() -> None:
+    from treadmap.topology.critical import CriticalPoint
+    from treadmap.topology.regions import cut_regions
+
+    free = np.array([[ch == "." for ch in row] for row in _BENT_LINE_PATCH.splitlines()])
+    line = CriticalPoint(p=(7, 10), q1=(8, 9), q2=(5, 10), clearance=0.14, width=0.47,
+                         prominence=0.0, edge=(-1, -1, -1))
+    labels, cuts = cut_regions(Space(free=free, res=0.15), [line])
+    # no piece lies along the line's normal within reach, yet it parts two: they are its sides
+    assert len(cuts) == 1 and labels.max() == 2
+    assert {cuts[0].a, cuts[0].b} == {int(labels[2, 10]), int(labels[12, 10])}
+    assert labels[2, 10] != labels[12, 10]
 
 
 def _rooms_with_a_looped_door() -> Space:

@@ -58,10 +58,10 @@ import numpy.typing as npt
 from scipy import ndimage as ndi
 
 from treadmap.model import LinkageDiagram
-from treadmap.topology.critical import CriticalPoint, _second_obstacle
+from treadmap.topology.critical import CriticalPoint, _second_obstacle, line_pixels
 from treadmap.topology.linked import free_space_estimate
 from treadmap.topology.skeleton import Skeleton
-from treadmap.topology.space import Space
+from treadmap.topology.space import FOUR, Space
 
 #: A single lane (one walk to one place) stays within this of its way: half a door width.
 LANE_REACH_M = 0.75
@@ -183,6 +183,7 @@ def bridge_doors(
     ny, nx_ = space.shape
     res = space.res
     dw = _lane_dwell(space)
+    solid = _without_specks(space)
     cl = skel.clearance.ravel()
     simple = nx.Graph()
     multi: set[tuple[int, int]] = set()
@@ -297,7 +298,8 @@ def bridge_doors(
                 outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
                 if int(pix[-1]) == outer:
                     pix = pix[::-1]
-                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
+                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width,
+                          solid=solid)
                 if cp is not None:
                     out.append(cp)
                     cuts_in[node] = [len(out) - 1]
@@ -437,15 +439,24 @@ def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
     return min(nodes, key=lambda n: (largest_part(n), -weight[n], n))
 
 
+#: How far along a bridge path a doorway line may move from its place to one that parts the
+#: way (:func:`_door_on`), metres.
+SHIFT_M = 0.6
+
+
 def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
-             offset: float | None = None, max_width: float | None = None
-             ) -> CriticalPoint | None:
+             offset: float | None = None, max_width: float | None = None,
+             solid: npt.NDArray[np.bool_] | None = None) -> CriticalPoint | None:
     """A doorway line across linked space on a bridge path.
 
     At *offset* metres from the path's first pixel (its outer end), or the middle when the
     path is shorter or *offset* is None. Where the space there is wider than *max_width* (a
     room walked solid right up to its door), the narrowest point of the path is taken
-    instead: people squeeze through a door."""
+    instead: people squeeze through a door. Where the line there does not part the way
+    (its nearest obstacle is a speck of unlinked cells inside the lane, so the way goes round
+    it), the nearest point of the path within :data:`SHIFT_M` whose line does is taken; with
+    *solid* (:func:`_without_specks`) and no such point, the nearest whose line over the
+    specks does (:func:`_line_at`). Failing both, the line at the place found first."""
     nx_ = space.shape[1]
     if len(pix) < 3:
         return None
@@ -467,15 +478,104 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
                 # the narrowest point of the way (ties: the one nearest the offset)
                 low = np.flatnonzero(inner <= inner.min() + 1e-9) + 1
                 k = int(low[np.argmin(np.abs(s[low] - s[k]))])
-    j, i = int(js[k]), int(is_[k])
+    first = None
+    near = np.flatnonzero(np.abs(s - s[k]) <= SHIFT_M / space.res)
+    near = near[(near >= 1) & (near <= len(pix) - 2)]
+    order = sorted(near.tolist(), key=lambda q: (abs(s[q] - s[k]), q))
+    # lines to the nearest obstacles first; only where none of them parts the way, lines
+    # that pass over specks (the blip is then the nearest obstacle all along)
+    for mask in (None, solid) if solid is not None else (None,):
+        for kk in order:
+            cp = _line_at(int(js[kk]), int(is_[kk]), skel, space, mask)
+            if cp is None:
+                continue
+            if first is None:
+                first = cp
+            if _parts_the_way(space.free, cp, js, is_, kk):
+                return cp
+    return first
+
+
+def _line_at(j: int, i: int, skel: Skeleton, space: Space,
+             solid: npt.NDArray[np.bool_] | None = None) -> CriticalPoint | None:
+    """The critical line through skeleton pixel ``(j, i)``: its nearest obstacle and the
+    nearest one on the opposite side; with *solid* (free space with its specks filled,
+    :func:`_without_specks`), obstacles of *solid* only, so that a line does not end on a
+    blip inside the lane, which the way goes round."""
     q1 = (int(skel.nearest[0, j, i]), int(skel.nearest[1, j, i]))
+    mask = space.free
+    if solid is not None and solid[q1]:
+        mask = solid
+        found = _nearest_obstacle(solid, (j, i))
+        if found is None:
+            return None
+        q1 = found
     radius = int(np.ceil(3.0 * np.hypot(q1[0] - j, q1[1] - i))) + 3
-    q2 = _second_obstacle(space.free, (j, i), q1, radius)
+    q2 = _second_obstacle(mask, (j, i), q1, radius)
     if q2 is None:
         return None
     width = float(np.hypot(q1[0] - q2[0], q1[1] - q2[1]) * space.res)
     return CriticalPoint(p=(j, i), q1=q1, q2=q2, clearance=float(skel.clearance[j, i]),
                          width=width, prominence=0.0, edge=(-1, -1, -1))
+
+
+#: Holes of linked space up to this area are specks (cells never linked inside walked floor:
+#: positioning blips), not obstacles, for doorway lines (:func:`_line_at`), m².
+SPECK_M2 = 0.1
+
+
+def _without_specks(space: Space) -> npt.NDArray[np.bool_] | None:
+    """Free space with its specks (holes up to :data:`SPECK_M2`) filled; None without any."""
+    from skimage.morphology import remove_small_holes
+
+    solid = remove_small_holes(space.free, max_size=max(1, int(SPECK_M2 / space.res ** 2)))
+    return solid if bool((solid & ~space.free).any()) else None
+
+
+def _nearest_obstacle(mask: npt.NDArray[np.bool_], p: tuple[int, int],
+                      ) -> tuple[int, int] | None:
+    """The obstacle pixel of *mask* nearest to *p* (ties: the smallest ``(j, i)``), searched in
+    growing windows; None when there is none within the raster."""
+    ny, nx_ = mask.shape
+    r = 4
+    while True:
+        ja, jb = max(p[0] - r, 0), min(p[0] + r + 1, ny)
+        ia, ib = max(p[1] - r, 0), min(p[1] + r + 1, nx_)
+        js, is_ = np.nonzero(~mask[ja:jb, ia:ib])
+        if len(js):
+            js, is_ = js + ja, is_ + ia
+            d2 = (js - p[0]) ** 2 + (is_ - p[1]) ** 2
+            k = int(np.lexsort((is_, js, d2))[0])
+            # a pixel nearer than the window's edge is the nearest of all
+            if d2[k] <= r * r or (ja == 0 and ia == 0 and jb == ny and ib == nx_):
+                return int(js[k]), int(is_[k])
+        elif ja == 0 and ia == 0 and jb == ny and ib == nx_:
+            return None
+        r *= 2
+
+
+def _parts_the_way(free: npt.NDArray[np.bool_], cp: CriticalPoint, js: npt.NDArray[np.int64],
+                   is_: npt.NDArray[np.int64], k: int) -> bool:
+    """Whether the line of *cp* (at path pixel *k*) parts the path near it: the path's pixels
+    just beyond the line on either side fall in different 4-connected pieces of the free
+    space round it once the line is cut out (a window a little larger than the line)."""
+    rr, cc = line_pixels(cp, free.shape)
+    reach = max(abs(q - p) for q, p in zip((*cp.q1, *cp.q2), (*cp.p, *cp.p), strict=True))
+    ends = []
+    for step in (-1, 1):
+        q = k
+        # the first path pixel clear of the line (and of its 8-neighbours) on this side
+        while 0 < q < len(js) - 1 and (np.abs(rr - js[q]) + np.abs(cc - is_[q]) <= 2).any():
+            q += step
+        ends.append((int(js[q]), int(is_[q])))
+    h = reach + 2 + max(max(abs(a - cp.p[0]), abs(b - cp.p[1])) for a, b in ends)
+    j0, i0 = max(cp.p[0] - h, 0), max(cp.p[1] - h, 0)
+    sub = free[j0:cp.p[0] + h + 1, i0:cp.p[1] + h + 1].copy()
+    inside = (rr >= j0) & (rr < j0 + sub.shape[0]) & (cc >= i0) & (cc < i0 + sub.shape[1])
+    sub[rr[inside] - j0, cc[inside] - i0] = False
+    lab, _ = ndi.label(sub, structure=FOUR)
+    a, b = (int(lab[e[0] - j0, e[1] - i0]) for e in ends)
+    return a > 0 and b > 0 and a != b
 
 
 def gap_doors(
@@ -627,6 +727,7 @@ def pair_doors(
             inner = e[0] if e[0] in nodes else e[1]
             if int(pix[0]) == inner:
                 pix = pix[::-1]
+            # (lines over specks, as for bridge doors, made pairs worse: 14 plans, two seeds)
             cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
             if cp is not None:
                 pair.append(cp)

@@ -97,6 +97,12 @@ def cut_regions(space: Space,
                     found = int(lab[jj, ii])
                     break
             sides.append(found)
+        if not (sides[0] and sides[1] and sides[0] != sides[1]):
+            # a short bent line (q1, p, q2 not in a row) may have no piece along its normal
+            # within reach: then the pieces it touches, when they are just two
+            touching = _touching(lab, rr, cc)
+            if len(touching) == 2:
+                sides = touching
         if sides[0] and sides[1] and sides[0] != sides[1]:
             # every pass through the opening crosses the line: the busiest lane across it
             # (Linkage Diagram votes) is the traffic the doorway carries at least
@@ -107,6 +113,18 @@ def cut_regions(space: Space,
         _, idx = ndi.distance_transform_edt(lab == 0, return_indices=True)
         lab = np.where(hole, lab[idx[0], idx[1]], lab)
     return lab.astype(np.int32), cuts
+
+
+def _touching(lab: npt.NDArray[np.int32], rr: npt.NDArray[np.intp],
+              cc: npt.NDArray[np.intp]) -> list[int]:
+    """The labelled pieces 4-adjacent to the line pixels ``(rr, cc)``, in label order."""
+    ny, nx_ = lab.shape
+    found: set[int] = set()
+    for dj, di in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        j, i = rr + dj, cc + di
+        ok = (j >= 0) & (j < ny) & (i >= 0) & (i < nx_)
+        found.update(int(v) for v in np.unique(lab[j[ok], i[ok]]) if v > 0)
+    return sorted(found)
 
 
 def line_flow(space: Space, rr: npt.NDArray[np.intp], cc: npt.NDArray[np.intp]) -> float:
