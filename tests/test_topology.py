@@ -488,6 +488,38 @@ def test_a_bent_line_that_parts_space_is_a_cut() -> None:
     assert labels[2, 10] != labels[12, 10]
 
 
+def _small_building_with_a_busy_room() -> Space:
+    """A corridor walked on both sides (two lanes 0.6 m apart, 14 m) with a room at each end:
+    A, a net of lanes 6 m × 5.7 m, holds most of the building's lanes; B is 4.2 m × 3.9 m."""
+    free = np.zeros((70, 140), dtype=bool)
+    free[4:6, 22:114] = True  # the corridor's two lanes, joined at both ends
+    free[8:10, 22:114] = True
+    free[4:10, 22:24] = True
+    free[4:10, 112:114] = True
+    for c0, n, door in ((4, 7, 22), (100, 5, 112)):  # room A, room B
+        free[9:22, door:door + 2] = True  # the lane through its door
+        for k in range(0, 6 * n - 5, 6):
+            free[22 + k:24 + k, c0:c0 + 6 * n - 2] = True
+        for k in range(0, 6 * n - 1, 6):
+            free[22:22 + 6 * n - 4, c0 + k:c0 + k + 2] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_the_busiest_room_of_a_small_building_is_no_corridor() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # A holds more than half the lanes, so the bridge tree centres on it, not the corridor;
+    # every other room is beyond the corridor: A is a room with its door to the corridor
+    topo = analyse(_small_building_with_a_busy_room(), mode="movement").topology
+    kinds = sorted(r.kind for r in topo.regions)
+    assert kinds == ["corridor", "room", "room"], [(r.id, r.area_m2) for r in topo.regions]
+    corridor = next(r for r in topo.regions if r.kind == "corridor")
+    doors = sorted(topo.doorways, key=lambda d: d.midpoint[0])
+    assert len(doors) == 2 and all(corridor.id in d.connects for d in doors)
+    for door, x in zip(doors, (3.45, 16.95), strict=True):
+        assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4, door.midpoint
+
+
 def _rooms_with_a_looped_door() -> Space:
     """Two rooms walked as grids of lanes 0.6 m apart (2 px at 0.15 m), 1.2 m of unwalked
     floor and wall between them, joined by two parallel lanes through one 1 m door: the lanes

@@ -30,8 +30,12 @@ different places in one space; a room off a way is entered by a branch to the si
 
 Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks between rooms
 pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
-hang off it on every side. A room walked solid (busy, or small) has a short skeleton but a large
-clearance; its size counts the space its lanes span, widened by their clearance.
+hang off it on every side. In a small building the busiest room can hold most lanes and be the
+root: when every room found lies beyond one lane leaving the root that is no room itself (a
+corridor), and both root and that corridor span a room, the root is a room and the bridge to
+the corridor its doorway, placed from the room's end. A room walked solid (busy, or small) has
+a short skeleton but a large clearance; its size counts the space its lanes span, widened by
+their clearance.
 
 A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
 two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
@@ -45,7 +49,9 @@ seen cell and every linked edge of the (reflection-free) Linkage Diagram.
 The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
 the path is shorter, with a line across linked space there; where the space there is wider than
-a door, at the narrowest point of the path.
+a door, at the narrowest point of the path. A line that does not part the way there (it ends
+on a speck of never-linked cells inside the lane, which the way goes round) moves along the
+path, up to ``SHIFT_M``, to one that does.
 """
 
 from __future__ import annotations
@@ -304,6 +310,32 @@ def bridge_doors(
                     out.append(cp)
                     cuts_in[node] = [len(out) - 1]
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
+        # the hub is the room, not the corridor, when every room found lies beyond one lane
+        # leaving it that is no room itself (a corridor): in a small building the best walked
+        # room can hold most lanes. Then the bridge to that corridor is the hub's doorway.
+        kids = [ch for ch in sorted(tree.neighbors(root)) if parent.get(ch) == root]
+        beyond = [ch for ch in kids if any(out[k] is not None for k in cuts_in.get(ch, []))]
+        if len(beyond) == 1 and nodes_of[beyond[0]]:
+            corridor = beyond[0]
+            hub = _Side()
+            hub.add(stats[root])
+            for ch in kids:
+                if ch != corridor and nodes_of[ch]:
+                    hub.add(unclaimed[ch])
+            br = tree.edges[root, corridor]["bridge"]
+            e = simple.edges[br]
+            way = _Side()
+            way.add(unclaimed[corridor])
+            way.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
+            if hub.room_sized(res, min_extent) and way.room_sized(res, min_extent):
+                # the lane may be the corridor itself: the door is where it enters the room
+                pix = e["pixels"]
+                if comp_of[int(pix[0])] != root:
+                    pix = pix[::-1]
+                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width,
+                              solid=solid)
+                if cp is not None:
+                    out.append(cp)
     found = [c for c in out if c is not None]
     found.sort(key=lambda c: c.p)
     return found
