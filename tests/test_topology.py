@@ -8,6 +8,7 @@ import networkx as nx
 import numpy as np
 import pyarrow as pa
 import pytest
+from shapely.geometry import Point
 from skimage.graph import MCP_Geometric
 
 from treadmap.floorplan import FloorPlan
@@ -520,6 +521,28 @@ def test_the_busiest_room_of_a_small_building_is_no_corridor() -> None:
         assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4, door.midpoint
 
 
+def test_a_room_seen_only_where_people_sit_is_a_region_of_its_own() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # a corridor lane and, 2 m behind its wall, three desks people sit at (entered briskly,
+    # so no lane is linked into the room); a speck 0.45 m off the lane is no room
+    free = np.zeros((50, 140), dtype=bool)
+    free[8:10, 10:130] = True
+    dwell = free * 5.0
+    for j, i in ((22, 60), (22, 66), (26, 63), (12, 100)):
+        free[j, i] = True
+        dwell[j, i] = 3000.0
+    topo = analyse(Space(free=free, res=0.15, dwell=dwell), mode="movement").topology
+    assert sorted(r.kind for r in topo.regions) == ["corridor", "room"]
+    room = next(r for r in topo.regions if r.kind == "room")
+    # its way in was never seen: no doorway, and the region says it has no walked lane
+    assert room.stats["walked_share"] == 0.0 and not topo.doorways
+    assert room.polygon.geom_type == "Polygon" and room.polygon.contains(Point(9.5, 3.5))
+    assert 1.0 < room.area_m2 < 2.5  # the desks, half a metre round each
+    corridor = next(r for r in topo.regions if r.kind == "corridor")
+    assert corridor.stats["walked_share"] == 1.0
+
+
 def _rooms_with_a_looped_door() -> Space:
     """Two rooms walked as grids of lanes 0.6 m apart (2 px at 0.15 m), 1.2 m of unwalked
     floor and wall between them, joined by two parallel lanes through one 1 m door: the lanes
@@ -695,3 +718,22 @@ def test_two_regions_reaching_one_opening_from_one_side_are_one_space() -> None:
     _one_space_per_opening(apart, 0.15, {1: 3.0, 2: 3.0, 3: 3.0})  # 2.25 m apart: two doors
     assert sorted(np.unique(apart.rooms).tolist()) == [0, 1, 2, 3]
     assert len(apart.doors) == 2
+
+
+def test_mask_polygon_is_exact_and_one_polygon_per_piece() -> None:
+    from scipy import ndimage as ndi
+
+    from treadmap.topology.regions import mask_polygon
+    from treadmap.topology.space import FOUR
+
+    rng = np.random.default_rng(7)
+    space = Space(free=np.ones((40, 50), dtype=bool), res=0.15, x0=-3.2, y0=1.7)
+    for trial in range(30):
+        # blobs of random shape: runs of adjacent rows meet in T-junctions everywhere
+        mask = ndi.binary_opening(rng.random((40, 50)) < 0.55 + 0.01 * trial)
+        geom = mask_polygon(mask, space)
+        assert geom.is_valid, trial
+        assert abs(geom.area - mask.sum() * 0.15 ** 2) < 1e-9, trial
+        parts = len(getattr(geom, "geoms", [geom]))
+        # pieces touching at a corner only are apart in 4-connectivity and in the polygon
+        assert parts == ndi.label(mask, structure=FOUR)[1], trial

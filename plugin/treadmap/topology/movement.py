@@ -804,6 +804,106 @@ def _reach_beyond_way(g: nx.Graph, nodes: set[int] | frozenset[int], ports: list
     return float(np.max(d))
 
 
+#: A place seen only where people sit (:func:`sitting_places`) lies at least this far from every
+#: walked lane, metres: across a wall (people keep about 0.3 m off each face of it), not beside
+#: a lane of the same room.
+PLACE_CLEARANCE_M = 0.8
+#: Specks of such a place closer than this to each other are one place (desks of one room), m.
+PLACE_JOIN_M = 1.0
+#: A place holds at least this many times the building's mean sightings per seen cell.
+PLACE_MIN_DWELL = 1.0
+#: A place's region keeps this far from walked space (the wall between them), metres.
+PLACE_MARGIN_M = 0.3
+
+
+def sitting_places(seen: Space, kept: Space, rooms: npt.NDArray[np.int32], *,
+                   min_area_m2: float = 0.5) -> npt.NDArray[np.int32]:
+    """Rooms seen only where people sit: specks of sightings far from every walked lane.
+
+    At walking pace the sightings of a person entering a room fall further apart than the
+    Linkage Length (paper §4), so a room people walk into briskly and sit in has no lanes:
+    only the specks where they sit (and a few isolated steps) are seen. The speck filter
+    drops them, and the room would be lost into whatever region lies beyond its wall. Specks
+    of *seen* that *kept* dropped, within :data:`PLACE_JOIN_M` of each other, are one place
+    when they hold at least :data:`PLACE_MIN_DWELL` × the mean sightings of a seen cell and
+    lie at least :data:`PLACE_CLEARANCE_M` from all kept space. Each place becomes a region
+    of its own: its specks widened by half :data:`PLACE_JOIN_M` (one piece), on pixels no
+    region holds and at least :data:`PLACE_MARGIN_M` from walked space.
+
+    Parameters
+    ----------
+    seen : Space
+        Linked space before the speck filter, with its dwell layer.
+    kept : Space
+        The same space after it (what the regions were found on).
+    rooms : numpy.ndarray of int32
+        The regions found (0: none).
+    min_area_m2 : float, keyword-only
+        The smallest place region kept.
+
+    Returns
+    -------
+    numpy.ndarray of int32
+        *rooms* with one new label per place (labels after the largest one); *rooms* itself
+        when there is none.
+
+    Examples
+    --------
+    A lane along a wall (a corridor) and, 1.5 m away behind the wall, two desks where people
+    sit: a room of its own. A speck beside the lane is no place.
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> free = np.zeros((40, 60), dtype=bool)
+    >>> free[5:7, 5:55] = True
+    >>> dwell = np.zeros(free.shape)
+    >>> dwell[5:7, 5:55] = 10.0
+    >>> for j, i in ((18, 20), (18, 24), (8, 40)):
+    ...     free[j, i] = True
+    ...     dwell[j, i] = 500.0
+    >>> seen = Space(free=free, res=0.15, dwell=dwell)
+    >>> kept = Space(free=free & (np.arange(40)[:, None] < 7), res=0.15, dwell=dwell)
+    >>> rooms = kept.free.astype(np.int32)
+    >>> out = sitting_places(seen, kept, rooms, min_area_m2=0.1)
+    >>> int(out.max()), int(out[18, 22])
+    (2, 2)
+    >>> int(out[8, 40])
+    0
+    """
+    if seen.dwell is None:
+        return rooms
+    dropped = seen.free & ~kept.free
+    if not dropped.any() or not kept.free.any():
+        return rooms
+    res = kept.res
+    far = ndi.distance_transform_edt(~kept.free) * res
+    seen_cells = int((seen.dwell > 0).sum())
+    min_dwell = PLACE_MIN_DWELL * float(seen.dwell.sum()) / max(seen_cells, 1)
+    r = max(1, int(round(PLACE_JOIN_M / 2.0 / res)))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    groups, n = ndi.label(ndi.binary_dilation(dropped, structure=yy * yy + xx * xx <= r * r),
+                          structure=np.ones((3, 3), dtype=bool))
+    out = rooms.copy()
+    label = int(rooms.max()) + 1
+    for k in range(1, n + 1):
+        specks = (groups == k) & dropped
+        if float(far[specks].min()) < PLACE_CLEARANCE_M:
+            continue
+        if float(seen.dwell[specks].sum()) < min_dwell:
+            continue
+        region = (groups == k) & (out == 0) & (far >= PLACE_MARGIN_M)
+        # the piece holding the specks (the margin may cut off a rim)
+        pieces, _ = ndi.label(region, structure=FOUR)
+        held = np.bincount(pieces[specks], minlength=int(pieces.max()) + 1)
+        held[0] = 0
+        region = pieces == int(np.argmax(held))
+        if not held.any() or region.sum() * res * res < min_area_m2:
+            continue
+        out[region] = label
+        label += 1
+    return out
+
+
 def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
                         max_door_m: float) -> list[tuple[int, int]]:
     """Pairs of regions to merge because they touch along more than a door's width.

@@ -35,7 +35,13 @@ from treadmap.model import (
 )
 from treadmap.topology.critical import CriticalPoint, critical_points, dedupe, line_pixels
 from treadmap.topology.graph import simplify, skeleton_graph
-from treadmap.topology.movement import bridge_doors, gap_doors, merge_wide_openings, pair_doors
+from treadmap.topology.movement import (
+    bridge_doors,
+    gap_doors,
+    merge_wide_openings,
+    pair_doors,
+    sitting_places,
+)
 from treadmap.topology.objects import FoundObject, find_objects
 from treadmap.topology.regions import (
     Cut,
@@ -125,6 +131,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
     if mode == "movement":
         floor = walked_floor(space)  # before the specks go: they are floor of the rooms too
+    seen = space
     space = drop_specks(space, min_area_m2=min_room_area)
     skel = skeleton_of(space)
     g = skeleton_graph(skel, space.res)
@@ -162,6 +169,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         if walked is not None:
             part = split_at_walked_doors(space, part, walked, min_extent=MIN_ROOM_EXTENT_M,
                                          max_width=door_width)
+        part.rooms = sitting_places(seen, space, part.rooms)
     else:
         pts = dedupe(critical_points(g, skel, space.free, space.res,
                                      max_clearance=door_width / 2), space.res)
@@ -339,6 +347,9 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
             stats["dwell"] = float(space.dwell[box][mask].sum())
         if space.flow is not None:
             stats["flow"] = float(space.flow[box][mask].sum())
+        if mode == "movement":
+            # 0 for a room seen only where people sit (no lane, so no doorway is known)
+            stats["walked_share"] = float(space.free[box][mask].mean())
         kind: SpaceKind = "corridor" if elong >= CORRIDOR_ELONGATION else "room"
         regions.append(Region(id=rid, polygon=poly, area_m2=area, kind=kind, stats=stats))
     doorways: list[Doorway] = []

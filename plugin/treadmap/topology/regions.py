@@ -245,17 +245,24 @@ def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPo
     d = np.diff(m, axis=1)
     sj, si = np.nonzero(d == 1)
     ej, ei = np.nonzero(d == -1)
-    order_s = np.lexsort((si, sj))
-    order_e = np.lexsort((ei, ej))
-    sj, si = sj[order_s], si[order_s]
-    ej, ei = ej[order_e], ei[order_e]
-    x0 = space.x0 + si * space.res
-    x1 = space.x0 + ei * space.res
-    y0 = space.y0 + sj * space.res
-    y1 = y0 + space.res
+    # nonzero lists row by row, left to right: the k-th start and k-th end are one run
+    # runs repeated in the rows below (lanes, walls) become one tall box: far fewer boxes
+    order = np.lexsort((sj, ei, si))
+    sj, si, ei = sj[order], si[order], ei[order]
+    new = np.ones(len(sj), dtype=bool)
+    new[1:] = (si[1:] != si[:-1]) | (ei[1:] != ei[:-1]) | (sj[1:] != sj[:-1] + 1)
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:], len(sj)] - 1
+    x0 = space.x0 + si[first] * space.res
+    x1 = space.x0 + ei[first] * space.res
+    # both edges from row indices: boxes of adjacent rows share an edge exactly (y0 + res
+    # differs from the next row's y0 in the last bit, and the union then leaves slivers)
+    y0 = space.y0 + sj[first] * space.res
+    y1 = space.y0 + (sj[last] + 1) * space.res
     boxes = shapely.box(x0, y0, x1, y1)
-    # row runs tile the mask without overlap: a coverage union is exact and much faster
-    geom = shapely.coverage_union_all(boxes)
+    # not a coverage union: boxes meet in T-junctions (no shared vertex), which a coverage
+    # union leaves apart — a room came out as slivers of a MultiPolygon
+    geom = shapely.union_all(boxes)
     geom = shapely.simplify(geom, 0.0)
     if isinstance(geom, Polygon | MultiPolygon):
         return geom
