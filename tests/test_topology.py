@@ -607,15 +607,21 @@ def _desk_lanes_fanning_out() -> Space:
     return Space(free=free, res=0.15, dwell=free.astype(np.float64))
 
 
-def test_lanes_fanning_out_to_desks_are_one_room() -> None:
+def _door_of_the_one_room(space: Space) -> tuple[float, float]:
+    """Movement-mode topology of *space*: a corridor and one room off it, with one doorway,
+    whose midpoint is returned."""
     from treadmap.topology.pipeline import analyse
 
-    topo = analyse(_desk_lanes_fanning_out(), mode="movement").topology
+    topo = analyse(space, mode="movement").topology
     assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
     assert len(topo.doorways) == 1
+    return topo.doorways[0].midpoint
+
+
+def test_lanes_fanning_out_to_desks_are_one_room() -> None:
     # the door is on the lane between the corridor and the junction (x 12.0–12.3 m)
-    x, y = topo.doorways[0].midpoint
-    assert 11.8 < x < 12.5 and 1.4 < y < 3.2, topo.doorways[0].midpoint
+    x, y = _door_of_the_one_room(_desk_lanes_fanning_out())
+    assert 11.8 < x < 12.5 and 1.4 < y < 3.2, (x, y)
 
 
 def _room_of_two_desk_groups() -> Space:
@@ -634,15 +640,10 @@ def _room_of_two_desk_groups() -> Space:
 
 
 def test_desk_groups_off_a_short_lobby_of_lanes_are_one_room() -> None:
-    from treadmap.topology.pipeline import analyse
-
     # each group's lanes span a room, but the lanes joining them to the door are 1.7 m long:
     # too short for a corridor with two doors along it, so the room's door is where they enter
-    topo = analyse(_room_of_two_desk_groups(), mode="movement").topology
-    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
-    assert len(topo.doorways) == 1
-    x, y = topo.doorways[0].midpoint
-    assert 12.4 < x < 12.9 and 1.4 < y < 3.2, topo.doorways[0].midpoint
+    x, y = _door_of_the_one_room(_room_of_two_desk_groups())
+    assert 12.4 < x < 12.9 and 1.4 < y < 3.2, (x, y)
 
 
 def _lane_splitting_in_two(half_angle_deg: float) -> Space:
@@ -666,9 +667,7 @@ def test_lanes_forking_ahead_are_one_room_and_lanes_branching_aside_are_not() ->
     from treadmap.topology.pipeline import analyse
 
     # a Y (each branch 30° off the way in): people parting for two desk rows in one room
-    fork = analyse(_lane_splitting_in_two(30.0), mode="movement").topology
-    assert len(fork.regions) == 2, [(r.id, r.area_m2) for r in fork.regions]
-    assert len(fork.doorways) == 1
+    _door_of_the_one_room(_lane_splitting_in_two(30.0))
     # a T (90°): a way along two rooms, one off each side, stays three regions
     tee = analyse(_lane_splitting_in_two(90.0), mode="movement").topology
     assert len(tee.regions) == 3, [(r.id, r.area_m2) for r in tee.regions]

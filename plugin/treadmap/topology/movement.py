@@ -234,6 +234,23 @@ def bridge_doors(
         [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
     dwell_per_m = total_dwell / max(total_len, 1e-9)
     out: list[CriticalPoint | None] = []
+
+    def with_bridge(side: _Side, br: tuple[int, int]) -> _Side:
+        # *side* and the lane of bridge *br*
+        both = _Side()
+        both.add(side)
+        e = simple.edges[br]
+        both.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
+        return both
+
+    def door_from(br: tuple[int, int], comp: int) -> CriticalPoint | None:
+        # the doorway on bridge *br*, its path read from its end in component *comp*
+        pix = simple.edges[br]["pixels"]
+        start = br[0] if comp_of[br[0]] == comp else br[1]
+        if int(pix[-1]) == start:
+            pix = pix[::-1]
+        return _door_on(pix, skel, space, offset=door_offset, max_width=max_width, solid=solid)
+
     for root_set in nx.connected_components(tree):
         root = _hub(tree, sorted(root_set), [s.length for s in stats])
         order = list(nx.dfs_postorder_nodes(tree, source=root))
@@ -286,26 +303,17 @@ def bridge_doors(
             nested = [k for ch in sorted(tree.neighbors(node)) if parent.get(ch) == node
                       for k in cuts_in.get(ch, [])]
             cuts_in[node] = nested
-            if not room_like and nested:
-                # the lanes from this bridge's door to the rooms found further in: when they
-                # span less than two rooms side by side — too short for a corridor with doors
-                # along it — those rooms are branches of one room entered here (a door, then
-                # the lanes to each group of desks)
-                lobby = _Side()
-                lobby.add(s)
-                e = simple.edges[br]
-                lobby.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
-                if lobby.extent(res) < 2.0 * min_extent and fans.room(node):
-                    for k in nested:
-                        out[k] = None
-                    room_like = True
+            # the lanes from this bridge's door to the rooms found further in: when they span
+            # less than two rooms side by side — too short for a corridor with doors along it —
+            # those rooms are branches of one room entered here (a door, then the lanes to each
+            # group of desks)
+            if (not room_like and nested
+                    and with_bridge(s, br).extent(res) < 2.0 * min_extent and fans.room(node)):
+                for k in nested:
+                    out[k] = None
+                room_like = True
             if room_like:
-                pix = simple.edges[br]["pixels"]
-                outer = br[0] if comp_of[br[0]] == parent[node] else br[1]
-                if int(pix[-1]) == outer:
-                    pix = pix[::-1]
-                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width,
-                          solid=solid)
+                cp = door_from(br, parent[node])
                 if cp is not None:
                     out.append(cp)
                     cuts_in[node] = [len(out) - 1]
@@ -323,17 +331,10 @@ def bridge_doors(
                 if ch != corridor and nodes_of[ch]:
                     hub.add(unclaimed[ch])
             br = tree.edges[root, corridor]["bridge"]
-            e = simple.edges[br]
-            way = _Side()
-            way.add(unclaimed[corridor])
-            way.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
+            way = with_bridge(unclaimed[corridor], br)
             if hub.room_sized(res, min_extent) and way.room_sized(res, min_extent):
                 # the lane may be the corridor itself: the door is where it enters the room
-                pix = e["pixels"]
-                if comp_of[int(pix[0])] != root:
-                    pix = pix[::-1]
-                cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width,
-                              solid=solid)
+                cp = door_from(br, root)
                 if cp is not None:
                     out.append(cp)
     found = [c for c in out if c is not None]
@@ -883,15 +884,20 @@ def sitting_places(seen: Space, kept: Space, rooms: npt.NDArray[np.int32], *,
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
     groups, n = ndi.label(ndi.binary_dilation(dropped, structure=yy * yy + xx * xx <= r * r),
                           structure=np.ones((3, 3), dtype=bool))
+    # per group, at once: its specks' distance to walked space and their sightings
+    specks_of = np.where(dropped, groups, 0)
+    index = np.arange(1, n + 1)
+    nearest = np.asarray(ndi.minimum(far, specks_of, index))
+    held_dwell = np.asarray(ndi.sum(seen.dwell, specks_of, index))
+    boxes = ndi.find_objects(groups)
     out = rooms.copy()
     label = int(rooms.max()) + 1
-    for k in range(1, n + 1):
-        specks = (groups == k) & dropped
-        if float(far[specks].min()) < PLACE_CLEARANCE_M:
-            continue
-        if float(seen.dwell[specks].sum()) < min_dwell:
-            continue
-        region = (groups == k) & (out == 0) & (far >= PLACE_MARGIN_M)
+    for k in index[(nearest >= PLACE_CLEARANCE_M) & (held_dwell >= min_dwell)].tolist():
+        box = boxes[k - 1]
+        assert box is not None
+        group = groups[box] == k
+        specks = group & dropped[box]
+        region = group & (out[box] == 0) & (far[box] >= PLACE_MARGIN_M)
         # the piece holding the specks (the margin may cut off a rim)
         pieces, _ = ndi.label(region, structure=FOUR)
         held = np.bincount(pieces[specks], minlength=int(pieces.max()) + 1)
@@ -899,7 +905,7 @@ def sitting_places(seen: Space, kept: Space, rooms: npt.NDArray[np.int32], *,
         region = pieces == int(np.argmax(held))
         if not held.any() or region.sum() * res * res < min_area_m2:
             continue
-        out[region] = label
+        out[box][region] = label
         label += 1
     return out
 

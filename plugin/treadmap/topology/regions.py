@@ -244,7 +244,7 @@ def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPo
     m = np.pad(mask, ((0, 0), (1, 1)), constant_values=False).astype(np.int8)
     d = np.diff(m, axis=1)
     sj, si = np.nonzero(d == 1)
-    ej, ei = np.nonzero(d == -1)
+    _, ei = np.nonzero(d == -1)
     # nonzero lists row by row, left to right: the k-th start and k-th end are one run
     # runs repeated in the rows below (lanes, walls) become one tall box: far fewer boxes
     order = np.lexsort((sj, ei, si))
