@@ -106,10 +106,15 @@ def _room_pixels(
 
 
 def _spread_points(
-    rr: np.ndarray, cc: np.ndarray, k: int, sep_px: float, rng: np.random.Generator
+    rr: np.ndarray, cc: np.ndarray, k: int, sep_px: float, priority: npt.NDArray[np.float64]
 ) -> list[tuple[int, int]]:
-    """Up to ``k`` random pixels at least ``sep_px`` apart (greedy over a random order)."""
-    order = rng.permutation(len(rr))[:4000]
+    """Up to ``k`` random pixels at least ``sep_px`` apart (greedy over a random order).
+
+    The order is *priority* (a random value per plan pixel) at each pixel, not a permutation
+    of the candidates: an edit to the plan elsewhere (a door closed, a table moved) leaves the
+    choice among the pixels it did not touch as it was.
+    """
+    order = np.lexsort((cc, rr, priority[rr, cc]))[:4000]
     chosen: list[tuple[int, int]] = []
     for j in order:
         r, c = int(rr[j]), int(cc[j])
@@ -146,6 +151,8 @@ def build_layout(
     if not pix:
         raise InputError("floor plan: no room is reachable in the walkable area")
     obstacle_dist = ndi.distance_transform_edt(plan_free) * res
+    # one draw of the plan's size: the same staff keeps its desks when the plan is edited
+    priority = rng.random(plan_free.shape)
     places: list[tuple[float, float]] = []
     place_room: list[int] = []
 
@@ -191,22 +198,23 @@ def build_layout(
         near = (obstacle_dist[rr, cc] >= 0.4) & (obstacle_dist[rr, cc] <= 0.9)
         if near.sum() >= len(who):
             rr, cc = rr[near], cc[near]
-        pts = _spread_points(rr, cc, len(who), 1.0 / res, rng)
+        pts = _spread_points(rr, cc, len(who), 1.0 / res, priority)
         while len(pts) < len(who):
-            pts += _spread_points(rr, cc, len(who) - len(pts), 0.5 / res, rng)
+            pts += _spread_points(rr, cc, len(who) - len(pts), 0.5 / res, priority)
         for p, rc in zip(who, pts, strict=False):
             desks[p] = add(room, rc)
     visit_points: dict[int, list[int]] = {}
     for room in ids:
         rr, cc = pix[room]
-        visit_points[room] = [add(room, rc) for rc in _spread_points(rr, cc, 3, 1.0 / res, rng)]
+        spots = _spread_points(rr, cc, 3, 1.0 / res, priority)
+        visit_points[room] = [add(room, rc) for rc in spots]
     meeting_seats: dict[int, list[int]] = {}
     for room in meeting_rooms:
         rr, cc = pix[room]
-        seats = _spread_points(rr, cc, routine.meeting_size_max + 2, 0.8 / res, rng)
+        seats = _spread_points(rr, cc, routine.meeting_size_max + 2, 0.8 / res, priority)
         meeting_seats[room] = [add(room, rc) for rc in seats]
     rr, cc = pix[hub]
-    entrance = add(hub, _spread_points(rr, cc, 1, 0.0, rng)[0])
+    entrance = add(hub, _spread_points(rr, cc, 1, 0.0, priority)[0])
     return Layout(places, place_room, desks, visit_points, meeting_rooms, meeting_seats, entrance)
 
 

@@ -224,8 +224,13 @@ def dead_zones(
             dead |= near & (field > cut)
     doors = doors or []
     k = int(round(sensor.doorway_dead_fraction * len(doors)))
+    # a random rank per place, not a draw among the doors: closing one door of a plan leaves
+    # the dead doorways among the others as they were
+    rank = rng.random(noise.shape)
     if k and sensor.doorway_dead_radius_m > 0:
-        pick = np.sort(rng.choice(len(doors), size=k, replace=False))
+        at = [rank[min(max(rows - 1 - int(y / resolution), 0), rows - 1) // 10,
+                   min(max(int(x / resolution), 0), cols - 1) // 10] for x, y in doors]
+        pick = np.sort(np.lexsort((np.arange(len(doors)), np.asarray(at)))[:k])
         r_px = int(round(sensor.doorway_dead_radius_m / resolution))
         stamp = np.zeros_like(dead)
         for i in pick:
