@@ -268,6 +268,20 @@ def test_site_seed_keeps_the_staff_when_a_door_is_closed() -> None:
     assert np.array_equal(dead[0] & away, dead[1] & away)
 
 
+def test_desks_visit_points_and_seats_are_picked_independently() -> None:
+    """Each kind of place has its own random order: a visit point or a meeting seat is not
+    a desk again, and desks that fit 1 m apart are distinct (one shared order put the first
+    visit point of a room on a desk, and a room's extra desks on the first ones)."""
+    lay = run(_rooms_off_a_corridor(inner_door=True), truth=None, people=20, hours=0.2,
+              seed=1, site_seed=5).layout
+    desks = {lay.places[d] for d in lay.desks}
+    assert len(desks) == len(lay.desks)
+    visits = {lay.places[v] for vs in lay.visit_points.values() for v in vs}
+    seats = {lay.places[v] for vs in lay.meeting_seats.values() for v in vs}
+    assert not desks & visits
+    assert not desks & seats
+
+
 def test_simulation_contract_and_sensor(small_run) -> None:
     _, _, res = small_run
     t = res.table

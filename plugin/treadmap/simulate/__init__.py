@@ -60,9 +60,9 @@ DEFAULT_START = dt.datetime(2026, 1, 5, 8, 0, tzinfo=dt.UTC)
 #: Default (immutable) sensor model and routine.
 DEFAULT_SENSOR = SensorModel()
 DEFAULT_ROUTINE = Routine()
-#: Version of the simulator's behaviour, recorded in the sidecar (3: places stay when the plan
-#: is edited elsewhere).
-SIMULATOR_VERSION = "3"
+#: Version of the simulator's behaviour, recorded in the sidecar (4: places stay when the plan
+#: is edited elsewhere, each kind of place picked independently).
+SIMULATOR_VERSION = "4"
 
 SCHEMA = pa.schema(
     [

@@ -106,23 +106,30 @@ def _room_pixels(
 
 
 def _spread_points(
-    rr: np.ndarray, cc: np.ndarray, k: int, sep_px: float, priority: npt.NDArray[np.float64]
+    rr: np.ndarray,
+    cc: np.ndarray,
+    k: int,
+    sep_px: float,
+    priority: npt.NDArray[np.float32],
+    taken: list[tuple[int, int]] | None = None,
 ) -> list[tuple[int, int]]:
-    """Up to ``k`` random pixels at least ``sep_px`` apart (greedy over a random order).
+    """Up to ``k`` random pixels at least ``sep_px`` apart, and that far from the pixels
+    *taken* already (greedy over a random order).
 
     The order is *priority* (a random value per plan pixel) at each pixel, not a permutation
     of the candidates: an edit to the plan elsewhere (a door closed, a table moved) leaves the
     choice among the pixels it did not touch as it was.
     """
     order = np.lexsort((cc, rr, priority[rr, cc]))[:4000]
-    chosen: list[tuple[int, int]] = []
+    chosen: list[tuple[int, int]] = list(taken or [])
+    start = len(chosen)
     for j in order:
         r, c = int(rr[j]), int(cc[j])
         if all((r - a) ** 2 + (c - b) ** 2 >= sep_px * sep_px for a, b in chosen):
             chosen.append((r, c))
-            if len(chosen) >= k:
+            if len(chosen) - start >= k:
                 break
-    return chosen
+    return chosen[start:]
 
 
 def build_layout(
@@ -151,8 +158,10 @@ def build_layout(
     if not pix:
         raise InputError("floor plan: no room is reachable in the walkable area")
     obstacle_dist = ndi.distance_transform_edt(plan_free) * res
-    # one draw of the plan's size: the same staff keeps its desks when the plan is edited
-    priority = rng.random(plan_free.shape)
+    # a draw of the plan's size per kind of place, so that the same staff keeps its places
+    # when the plan is edited, and desks, visit points and seats are picked independently
+    desk_order, visit_order, seat_order, entrance_order = (
+        rng.random(plan_free.shape, dtype=np.float32) for _ in range(4))
     places: list[tuple[float, float]] = []
     place_room: list[int] = []
 
@@ -198,23 +207,26 @@ def build_layout(
         near = (obstacle_dist[rr, cc] >= 0.4) & (obstacle_dist[rr, cc] <= 0.9)
         if near.sum() >= len(who):
             rr, cc = rr[near], cc[near]
-        pts = _spread_points(rr, cc, len(who), 1.0 / res, priority)
-        while len(pts) < len(who):
-            pts += _spread_points(rr, cc, len(who) - len(pts), 0.5 / res, priority)
+        pts = _spread_points(rr, cc, len(who), 1.0 / res, desk_order)
+        # more people than desks 1 m apart: closer desks, then people share them
+        for sep in (0.5, 0.25, 0.125):
+            if len(pts) < len(who):
+                pts += _spread_points(rr, cc, len(who) - len(pts), sep / res, desk_order, pts)
+        pts += [pts[q % len(pts)] for q in range(len(who) - len(pts))]
         for p, rc in zip(who, pts, strict=False):
             desks[p] = add(room, rc)
     visit_points: dict[int, list[int]] = {}
     for room in ids:
         rr, cc = pix[room]
-        spots = _spread_points(rr, cc, 3, 1.0 / res, priority)
+        spots = _spread_points(rr, cc, 3, 1.0 / res, visit_order)
         visit_points[room] = [add(room, rc) for rc in spots]
     meeting_seats: dict[int, list[int]] = {}
     for room in meeting_rooms:
         rr, cc = pix[room]
-        seats = _spread_points(rr, cc, routine.meeting_size_max + 2, 0.8 / res, priority)
+        seats = _spread_points(rr, cc, routine.meeting_size_max + 2, 0.8 / res, seat_order)
         meeting_seats[room] = [add(room, rc) for rc in seats]
     rr, cc = pix[hub]
-    entrance = add(hub, _spread_points(rr, cc, 1, 0.0, priority)[0])
+    entrance = add(hub, _spread_points(rr, cc, 1, 0.0, entrance_order)[0])
     return Layout(places, place_room, desks, visit_points, meeting_rooms, meeting_seats, entrance)
 
 
