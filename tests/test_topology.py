@@ -624,6 +624,27 @@ def test_lanes_fanning_out_to_desks_are_one_room() -> None:
     assert 11.8 < x < 12.5 and 1.4 < y < 3.2, (x, y)
 
 
+def _room_behind_a_dead_spot() -> Space:
+    """A corridor lane with one room off it whose doorway lies in a dead spot: nobody is seen
+    for 0.6 m of the lane through it (the links still cross), and beyond it three lanes fan
+    out 3 m from a junction to three desks. The room is a piece of seen space of its own."""
+    free = np.zeros((60, 160), dtype=bool)
+    free[8:10, 10:150] = True  # the corridor lane
+    free[9:21, 80:82] = True  # through the door to the junction
+    for desk in ((40, 60), (44, 81), (40, 102)):
+        _draw_lane(free, (20, 81), desk, spur_at=8)
+    links = free.copy()
+    free[11:15, 80:82] = False  # the dead spot in the doorway
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64), links=links)
+
+
+def test_a_room_behind_a_dead_spot_is_one_room() -> None:
+    # inside its own piece the bridge tree is rooted in the room, so its desk lanes hung off
+    # the root like rooms off a corridor: the room came out in two regions
+    x, y = _door_of_the_one_room(_room_behind_a_dead_spot())
+    assert 11.8 < x < 12.5 and 1.5 < y < 2.4, (x, y)  # the doorway is the dead spot
+
+
 def _room_of_two_desk_groups() -> Space:
     """A corridor lane with one room off it: a lane through the door to a junction 1.7 m inside,
     from where two lanes run 3 m to a group of two desks each (a Y of desk lanes 3 m apart) —

@@ -40,7 +40,8 @@ their clearance.
 A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
 two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
 Rooms whose doorway lies in a dead spot are separate pieces of seen space; :func:`gap_doors`
-joins them where trusted links cross the gap.
+joins them where trusted links cross the gap, and a piece no larger than a room is one room
+(:func:`outside_room_pieces`): the bridges inside it are its own lanes.
 
 Two regions touching along more than a door's width are one room split at a branching of its
 lanes (:func:`merge_wide_openings`). Free space for all this is :func:`movement_space`: every
@@ -67,7 +68,7 @@ from treadmap.model import LinkageDiagram
 from treadmap.topology.critical import CriticalPoint, _second_obstacle, line_pixels
 from treadmap.topology.linked import free_space_estimate
 from treadmap.topology.skeleton import Skeleton
-from treadmap.topology.space import FOUR, Space
+from treadmap.topology.space import FOUR, Space, box_extent
 
 #: A single lane (one walk to one place) stays within this of its way: half a door width.
 LANE_REACH_M = 0.75
@@ -667,6 +668,54 @@ def gap_doors(
                            prominence=0.0, edge=(-1, -1, -1))
         out.append((key[0], key[1], cp))
     return out
+
+
+#: A separate piece of seen space spanning less than this (bounding-box diagonal, metres) is one
+#: room (:func:`outside_room_pieces`): the diagonal of a 7 m x 7 m room, larger than an office; a
+#: wing of rooms off a corridor spans more.
+ROOM_PIECE_M = 10.0
+
+
+def outside_room_pieces(space: Space, doors: list[CriticalPoint], *,
+                        max_extent: float = ROOM_PIECE_M) -> list[CriticalPoint]:
+    """The doorway lines of *doors* that do not lie in a separate piece of *space* spanning less
+    than *max_extent* metres.
+
+    A room whose doorway lies in a dead spot is a piece of seen space of its own, joined to the
+    rest across the gap by :func:`gap_doors`. Its bridge tree (:func:`bridge_doors`) is then
+    rooted inside the room, so the lanes fanning out from there to the desks — each a bridge
+    to one place, off the root — look like rooms off a corridor. A piece no larger than a room
+    is one room: its bridges and 2-edge cuts are lanes of it, not doorways. The largest piece
+    (the building's corridors) keeps all its doorway lines.
+
+    Examples
+    --------
+    A corridor lane and, across a dead spot, a room's lanes: a line on the room's lane is
+    dropped, the one on the corridor kept.
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> free = np.zeros((40, 120), dtype=bool)
+    >>> free[2:4, 5:115] = True                 # the corridor lane, 16.5 m
+    >>> free[8:30, 50:52] = True                # the room's lane, beyond a gap
+    >>> line = lambda j, i: CriticalPoint(p=(j, i), q1=(j, i - 1), q2=(j, i + 2),
+    ...                                   clearance=0.15, width=0.45, prominence=0.0,
+    ...                                   edge=(-1, -1, -1))
+    >>> kept = outside_room_pieces(Space(free=free, res=0.15), [line(3, 30), line(20, 50)])
+    >>> [c.p for c in kept]
+    [(3, 30)]
+    """
+    lab, n = ndi.label(space.free, structure=FOUR)
+    if n < 2:
+        return list(doors)
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    main = int(np.argmax(sizes))
+    boxes = ndi.find_objects(lab)
+    room = np.zeros(n + 1, dtype=bool)
+    for k, box in enumerate(boxes, start=1):
+        room[k] = k != main and box_extent(box, space.res) < max_extent
+    return [c for c in doors if not room[lab[c.p]]]
 
 
 def pair_doors(

@@ -39,6 +39,7 @@ from treadmap.topology.movement import (
     bridge_doors,
     gap_doors,
     merge_wide_openings,
+    outside_room_pieces,
     pair_doors,
     sitting_places,
 )
@@ -143,6 +144,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                        for o in pts)]
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
+        # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
+        pts = outside_room_pieces(space, pts)
         labels, cuts = cut_regions(space, pts)
         part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area)
         known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
