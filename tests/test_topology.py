@@ -521,6 +521,31 @@ def test_the_busiest_room_of_a_small_building_is_no_corridor() -> None:
         assert abs(door.midpoint[0] - x) < 0.3 and 1.4 < door.midpoint[1] < 3.4, door.midpoint
 
 
+def test_the_busiest_room_is_no_corridor_with_a_room_straight_off_it() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # as above, and a room C opens straight off A (a 2.4 m lane from A's far side to a net of
+    # lanes 3.6 m across): two subtrees of A hold rooms, so the rule for "every room beyond
+    # one corridor" did not hold and A merged with the corridor. A is walked like a room
+    # (compact, dense) and one lane leading on to rooms leaves it: A's door is on that lane
+    space = _small_building_with_a_busy_room()
+    free = np.zeros((110, 140), dtype=bool)
+    free[:70] = space.free
+    free[59:75, 22:24] = True
+    for k in range(0, 20, 6):
+        free[75 + k:77 + k, 10:36] = True
+    for k in range(0, 26, 6):
+        free[75:95, 10 + k:12 + k] = True
+    topo = analyse(Space(free=free, res=0.15, dwell=free.astype(np.float64)),
+                   mode="movement").topology
+    kinds = sorted(r.kind for r in topo.regions)
+    assert kinds == ["corridor", "room", "room", "room"], [(r.id, r.area_m2) for r in topo.regions]
+    doors = sorted(d.midpoint for d in topo.doorways)
+    assert len(doors) == 3, doors
+    for (x, y), want in zip(doors, ((3.45, 2.3), (3.45, 9.8), (16.95, 2.3)), strict=True):
+        assert abs(x - want[0]) < 0.3 and abs(y - want[1]) < 0.5, doors  # A-corridor, A-C, B
+
+
 def test_a_room_seen_only_where_people_sit_is_a_region_of_its_own() -> None:
     from treadmap.topology.pipeline import analyse
 

@@ -32,8 +32,10 @@ Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks 
 pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
 hang off it on every side. In a small building the busiest room can hold most lanes and be the
 root: when every room found lies beyond one lane leaving the root that is no room itself (a
-corridor), and both root and that corridor span a room, the root is a room and the bridge to
-the corridor its doorway, placed from the room's end. A room walked solid (busy, or small) has
+corridor) — or the root is walked like a room (a compact box densely covered by lanes) and one
+such lane leaves it, whatever rooms open straight off it — and both root and that corridor
+span a room, the root is a room and the bridge to the corridor its doorway, placed from the
+room's end. A room walked solid (busy, or small) has
 a short skeleton but a large clearance; its size counts the space its lanes span, widened by
 their clearance.
 
@@ -321,11 +323,14 @@ def bridge_doors(
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
         # the hub is the room, not the corridor, when every room found lies beyond one lane
         # leaving it that is no room itself (a corridor): in a small building the best walked
-        # room can hold most lanes. Then the bridge to that corridor is the hub's doorway.
+        # room can hold most lanes. Then the bridge to that corridor is the hub's doorway. So
+        # it is when the hub is walked like a room (compact, dense) and one such lane leaves
+        # it, whatever rooms open straight off it.
         kids = [ch for ch in sorted(tree.neighbors(root)) if parent.get(ch) == root]
         beyond = [ch for ch in kids if any(out[k] is not None for k in cuts_in.get(ch, []))]
-        if len(beyond) == 1 and nodes_of[beyond[0]]:
-            corridor = beyond[0]
+        ways = [ch for ch in beyond if nodes_of[ch]]
+        if len(ways) == 1 and (len(beyond) == 1 or _walked_like_a_room(stats[root], res)):
+            corridor = ways[0]
             hub = _Side()
             hub.add(stats[root])
             for ch in kids:
@@ -341,6 +346,24 @@ def bridge_doors(
     found = [c for c in out if c is not None]
     found.sort(key=lambda c: c.p)
     return found
+
+
+#: A hub walked like a room (:func:`_walked_like_a_room`): its lanes' box is at most this much
+#: longer than wide (a corridor is many times longer) ...
+HUB_ASPECT = 2.0
+#: ... and holds at least this much lane per square metre of it (lanes a metre or two apart; a
+#: ring of corridors round a block has a compact box but little lane in it).
+HUB_LANE_PER_M2 = 0.5
+
+
+def _walked_like_a_room(side: _Side, res: float) -> bool:
+    """Whether the lanes of *side* cover a room-shaped box densely (the hub of a bridge tree
+    that is a room, not a corridor)."""
+    if side.jmax < 0:
+        return False
+    h, w = (side.jmax - side.jmin) * res, (side.imax - side.imin) * res
+    return (max(h, w) <= HUB_ASPECT * max(min(h, w), 1e-9)
+            and side.length >= HUB_LANE_PER_M2 * h * w)
 
 
 class _Fans:
