@@ -228,15 +228,14 @@ def dead_zones(
     # the dead doorways among the others as they were
     rank = rng.random(noise.shape)
     if k and sensor.doorway_dead_radius_m > 0:
-        at = [rank[min(max(rows - 1 - int(y / resolution), 0), rows - 1) // 10,
-                   min(max(int(x / resolution), 0), cols - 1) // 10] for x, y in doors]
+        px = [(rows - 1 - int(y / resolution), int(x / resolution)) for x, y in doors]
+        at = [rank[min(max(r, 0), rows - 1) // 10, min(max(c, 0), cols - 1) // 10]
+              for r, c in px]
         pick = np.sort(np.lexsort((np.arange(len(doors)), np.asarray(at)))[:k])
         r_px = int(round(sensor.doorway_dead_radius_m / resolution))
         stamp = np.zeros_like(dead)
         for i in pick:
-            x, y = doors[int(i)]
-            c = int(x / resolution)
-            r = rows - 1 - int(y / resolution)
+            r, c = px[int(i)]
             if 0 <= r < rows and 0 <= c < cols:
                 stamp[r, c] = True
         dead |= ndi.binary_dilation(stamp, structure=disk(r_px)) & free

@@ -79,6 +79,12 @@ LANE_REACH_M = 0.75
 FORK_DEG = 60.0
 #: A lane's heading at a junction is measured over this length of it.
 HEADING_M = 1.0
+#: A hub walked like a room (:meth:`_Side.walked_like_a_room`): its lanes' box is at most this
+#: much longer than wide (a corridor is many times longer) ...
+HUB_ASPECT = 2.0
+#: ... and holds at least this much lane per square metre of it (lanes a metre or two apart; a
+#: ring of corridors round a block has a compact box but little lane in it).
+HUB_LANE_PER_M2 = 0.5
 
 
 @dataclass(slots=True)
@@ -114,6 +120,16 @@ class _Side:
         is short but its clearance large)."""
         return self.extent(res) >= min_extent and (
             self.length >= min_extent or 2.0 * self.reach >= min_extent)
+
+    def walked_like_a_room(self, res: float) -> bool:
+        """Whether the lanes cover a room-shaped box densely: at most ``HUB_ASPECT`` times
+        longer than wide, with ``HUB_LANE_PER_M2`` of lane per m² of it (the hub of a bridge
+        tree that is a room, not a corridor)."""
+        if self.jmax < 0:
+            return False
+        h, w = (self.jmax - self.jmin) * res, (self.imax - self.imin) * res
+        return (max(h, w) <= HUB_ASPECT * max(min(h, w), 1e-9)
+                and self.length >= HUB_LANE_PER_M2 * h * w)
 
 
 def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
@@ -329,7 +345,7 @@ def bridge_doors(
         kids = [ch for ch in sorted(tree.neighbors(root)) if parent.get(ch) == root]
         beyond = [ch for ch in kids if any(out[k] is not None for k in cuts_in.get(ch, []))]
         ways = [ch for ch in beyond if nodes_of[ch]]
-        if len(ways) == 1 and (len(beyond) == 1 or _walked_like_a_room(stats[root], res)):
+        if len(ways) == 1 and (len(beyond) == 1 or stats[root].walked_like_a_room(res)):
             corridor = ways[0]
             hub = _Side()
             hub.add(stats[root])
@@ -346,24 +362,6 @@ def bridge_doors(
     found = [c for c in out if c is not None]
     found.sort(key=lambda c: c.p)
     return found
-
-
-#: A hub walked like a room (:func:`_walked_like_a_room`): its lanes' box is at most this much
-#: longer than wide (a corridor is many times longer) ...
-HUB_ASPECT = 2.0
-#: ... and holds at least this much lane per square metre of it (lanes a metre or two apart; a
-#: ring of corridors round a block has a compact box but little lane in it).
-HUB_LANE_PER_M2 = 0.5
-
-
-def _walked_like_a_room(side: _Side, res: float) -> bool:
-    """Whether the lanes of *side* cover a room-shaped box densely (the hub of a bridge tree
-    that is a room, not a corridor)."""
-    if side.jmax < 0:
-        return False
-    h, w = (side.jmax - side.jmin) * res, (side.imax - side.imin) * res
-    return (max(h, w) <= HUB_ASPECT * max(min(h, w), 1e-9)
-            and side.length >= HUB_LANE_PER_M2 * h * w)
 
 
 class _Fans:
