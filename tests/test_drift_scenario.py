@@ -28,7 +28,10 @@ RES = 0.05
 ROOMS = {"C": (0.2, 0.2, 14.2, 2.2), "A": (0.2, 2.4, 7.0, 8.2), "B": (7.2, 2.4, 14.2, 8.2)}
 DOORS = {"AC": (3.5, 2.3), "BC": (10.5, 2.3), "AB": (7.1, 5.5)}
 TABLE = (11.0, 5.5)
-MOVED = (9.0, 6.5)  # 2.2 m away, clear of the doorway to the corridor
+# 1.2 m away, clear of the doorways, among the desks: people still walk round it. Pushed into the
+# end of B nobody uses (9.0, 6.5 before), it joined the unwalked floor by the wall, and a thing
+# nobody walks round is no object to movement alone
+MOVED = (10.5, 6.6)
 PEOPLE, HOURS = 20, 8.0
 
 

@@ -384,6 +384,30 @@ def test_table_is_where_people_sit_not_where_most_lanes_are() -> None:
     assert thing.kind == "obstacle"
 
 
+def test_gaps_between_lanes_are_no_objects() -> None:
+    # a walked 8 m × 5 m room: a table's hole (a 1.6 m × 0.8 m top and the 0.25 m people keep
+    # from it), a 5 m × 0.4 m sliver between two parallel lanes and a right triangle of floor
+    # (3 m × 1.4 m) where lanes cross at a corner — all larger than the smallest table's
+    # hole; only the table is an object
+    from treadmap.topology.pipeline import (
+        MIN_OBJECT_AREA_M2,
+        MIN_OBJECT_FILL,
+        MIN_OBJECT_WIDTH_M,
+    )
+
+    free = np.ones((50, 80), dtype=bool)
+    free[8:21, 8:29] = False  # 2.1 m x 1.3 m
+    free[30:34, 10:60] = False  # 5.0 m x 0.4 m
+    jj, ii = np.mgrid[0:14, 0:30]
+    free[8:22, 45:75] &= ~(ii * 14 >= jj * 30)  # half of a 3.0 m x 1.4 m box
+    space = Space(free=free, res=0.1, dwell=np.ones(free.shape))
+    rooms = free.astype(np.int32)
+    assert len(find_objects(space, rooms, min_area_m2=0.5)) == 3
+    found = find_objects(space, rooms, min_area_m2=MIN_OBJECT_AREA_M2,
+                         min_width_m=MIN_OBJECT_WIDTH_M, min_fill=MIN_OBJECT_FILL)
+    assert [tuple(round(v, 1) for v in o.size_m) for o in found] == [(2.1, 1.3)]
+
+
 def test_doorway_carries_the_traffic_through_it() -> None:
     # three people walk between both rooms; five more stay in the left room (same frame)
     plan = two_rooms_plan()

@@ -5,6 +5,12 @@ not touching the building's outer boundary) and that lies within one region. Its
 described by the minimum rotated rectangle: position, size, orientation. When the tag heights of
 sightings around it are low — people seated (~0.85 m) rather than standing (~1.2 m) — it is
 suggested to be a ``table``.
+
+In linked space (movement mode) most holes are patches of floor nobody happened to cross: the
+gaps between lanes, slivers between parallel lanes and triangles at corners. People keep about
+half a body's width from a thing they walk around, so the hole round a real object is its
+outline widened by that margin on every side: a compact, nearly rectangular hole at least a
+metre across (``min_width_m``, ``min_fill``; see :func:`find_objects`).
 """
 
 from __future__ import annotations
@@ -52,7 +58,8 @@ def _rectangle(poly: Polygon) -> tuple[Polygon, tuple[float, float], float]:
 
 def find_objects(
     space: Space, rooms: npt.NDArray[np.int32], *, min_area_m2: float = 0.1,
-    max_area_m2: float = 30.0, band_m: float = 0.9,
+    max_area_m2: float = 30.0, band_m: float = 0.9, min_width_m: float = 0.0,
+    min_fill: float = 0.0,
 ) -> list[FoundObject]:
     """Obstacles enclosed by free space within one region (Figure 12).
 
@@ -65,6 +72,32 @@ def find_objects(
         Footprint limits: smaller holes are noise, larger ones are building structure.
     band_m : float, keyword-only
         Width of the band around the object in which sighting heights are averaged.
+    min_width_m : float, keyword-only
+        The footprint's minimum rotated rectangle is at least this wide (metres): a sliver of
+        unvisited floor between two parallel lanes is no object.
+    min_fill : float, keyword-only
+        The obstacle covers at least this share of that rectangle: a thing's outline widened
+        by a margin is nearly rectangular, a patch of floor bounded by lanes meeting at an
+        angle is not (a triangle covers half its rectangle).
+
+    Examples
+    --------
+    In a walked 6 m × 4 m room, an unvisited 1.6 m × 0.8 m rectangle is an object; a
+    triangle of the same extent is no object when ``min_fill`` exceeds one half:
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> free = np.ones((40, 60), dtype=bool)
+    >>> free[10:18, 8:24] = False
+    >>> jj, ii = np.mgrid[0:8, 0:16]
+    >>> free[22:30, 36:52] &= ~(ii >= 2 * jj)
+    >>> space = Space(free=free, res=0.1)
+    >>> rooms = free.astype(np.int32)
+    >>> [tuple(round(v, 2) for v in o.size_m)
+    ...  for o in find_objects(space, rooms, min_area_m2=0.5, min_fill=0.6)]
+    [(1.6, 0.8)]
+    >>> len(find_objects(space, rooms, min_area_m2=0.5))
+    2
     """
     obst = ~space.free
     lab, n = ndi.label(obst, structure=np.ones((3, 3), dtype=bool))
@@ -104,6 +137,8 @@ def find_objects(
         if not isinstance(hull, Polygon):
             continue
         rect, size, angle = _rectangle(hull)
+        if size[1] < min_width_m or sizes[k] * px < min_fill * rect.area:
+            continue  # a sliver or a corner of floor between lanes, not a thing
         height: float | None = None
         if space.z is not None:
             near = ndi.binary_dilation(sub, iterations=band) & ~sub

@@ -65,9 +65,15 @@ from treadmap.topology.walked import (
 DEFAULT_DOOR_RATIO = 1.5
 #: Movement mode: a region spanning less than this is a fragment of a room, not a room.
 MIN_ROOM_EXTENT_M = 2.0
-#: Movement mode: the smallest thing people walk around (a table, Fig. 12); smaller holes in
-#: linked space are gaps between lanes.
-MIN_OBJECT_AREA_M2 = 0.5
+#: Movement mode: the hole in linked space round the smallest thing people walk around (a
+#: 0.5 m² table, Fig. 12) widened by the half body's width (0.25 m) they keep from it on every
+#: side, (0.7 + 0.5)² ≈ 1.5 m²; smaller holes are gaps between lanes.
+MIN_OBJECT_AREA_M2 = 1.5
+#: Movement mode: that hole is at least this wide (a table 0.5 m across plus the margins) ...
+MIN_OBJECT_WIDTH_M = 1.0
+#: ... and covers at least this share of its minimum rotated rectangle (a thing's widened
+#: outline is nearly rectangular; a corner of floor between lanes, a triangle, covers half).
+MIN_OBJECT_FILL = 0.6
 #: Movement mode: doorways closer than this are one opening (found once per lane through it).
 SAME_OPENING_M = 0.5
 #: Regions longer than this many widths (area / width²) are corridors.
@@ -179,8 +185,11 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         labels, cuts = cut_regions(space, pts)
         part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
                       min_room_area=min_room_area)
-    objs = find_objects(space, part.rooms,
-                        min_area_m2=MIN_OBJECT_AREA_M2 if mode == "movement" else 0.1)
+    if mode == "movement":
+        objs = find_objects(space, part.rooms, min_area_m2=MIN_OBJECT_AREA_M2,
+                            min_width_m=MIN_OBJECT_WIDTH_M, min_fill=MIN_OBJECT_FILL)
+    else:
+        objs = find_objects(space, part.rooms, min_area_m2=0.1)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
