@@ -806,3 +806,21 @@ def test_mask_polygon_is_exact_and_one_polygon_per_piece() -> None:
         parts = len(getattr(geom, "geoms", [geom]))
         # pieces touching at a corner only are apart in 4-connectivity and in the polygon
         assert parts == ndi.label(mask, structure=FOUR)[1], trial
+
+
+def test_closing_by_distance_transforms_is_the_disc_closing() -> None:
+    # closed_over switches to two distance transforms for large discs: the same pixels as the
+    # morphological closing by the disc, on masks of every density, at both sides of the switch
+    from scipy import ndimage as ndi
+
+    from treadmap.topology.space import EDT_CLOSING_RADIUS, closed_over
+
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        shape = (int(rng.integers(5, 90)), int(rng.integers(5, 90)))
+        r = int(rng.integers(EDT_CLOSING_RADIUS - 2, EDT_CLOSING_RADIUS + 6))
+        mask = rng.random(shape) < rng.uniform(0.02, 0.5)
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        disc = ndi.binary_closing(np.pad(mask, r + 1), structure=xx * xx + yy * yy <= r * r)
+        expected = disc[r + 1:-r - 1, r + 1:-r - 1] | mask
+        assert np.array_equal(closed_over(mask, r), expected), (shape, r)

@@ -78,13 +78,25 @@ class Space:
         return 0 <= j < self.free.shape[0] and 0 <= i < self.free.shape[1]
 
 
+#: From this disc radius (pixels) up, :func:`closed_over` uses distance transforms (same result).
+EDT_CLOSING_RADIUS = 5
+
+
 def closed_over(mask: BoolArray, radius: int) -> BoolArray:
     """*mask* with its gaps narrower than about ``2 * radius`` pixels filled: a morphological
     closing by a disc of *radius* pixels, computed on a padded copy so the raster's edge does
     not erode it (the result contains *mask*)."""
     r = int(radius)
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    closed = ndi.binary_closing(np.pad(mask, r + 1), structure=(xx * xx + yy * yy) <= r * r)
+    padded = np.pad(mask, r + 1)
+    if r >= EDT_CLOSING_RADIUS:
+        # the same closing from two distance transforms: dilation keeps what lies within r of
+        # the mask, erosion what lies further than r from everything the dilation left out
+        # (linear in the pixels, where the disc's cost grows with its area)
+        near = ndi.distance_transform_edt(~padded) ** 2 <= r * r
+        closed = ndi.distance_transform_edt(near) ** 2 > r * r
+    else:
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        closed = ndi.binary_closing(padded, structure=(xx * xx + yy * yy) <= r * r)
     return np.asarray(closed[r + 1:-r - 1, r + 1:-r - 1] | mask, dtype=bool)
 
 
