@@ -67,3 +67,55 @@ def test_unknown_plan_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     shared_path("floorplans", "ipa")
     assert load_chain().main(["--plans", "nowhere", "--no-ours", "--no-map"]) == 2
     assert "unknown plan" in capsys.readouterr().out
+
+
+def load_loop() -> ModuleType:
+    load_chain()  # topoloop imports it by name
+    spec = importlib.util.spec_from_file_location("topoloop", ROOT / "tools" / "topoloop.py")
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_topoloop_attributes_the_iou_lost() -> None:
+    # tools/topoloop.py: the GT itself loses nothing; one region over the whole plan loses each
+    # room's IoU to merging, and every room split in two halves loses it to splitting
+    from dataclasses import replace
+
+    import numpy as np
+    from shapely.geometry import Polygon, box
+
+    from treadmap.evaluate import truth_as_topology
+    from treadmap.export import prediction_from_geojson, to_geojson
+
+    shared_path("floorplans", "ipa")
+    loop = load_loop()
+    truth = loop.ec._truth("Freiburg52_scan", 0.05)
+    graded = np.ones(len(truth.rooms) + 1, dtype=bool)
+    graded[0] = False
+    gt = truth_as_topology(truth)
+
+    def lost(topo: object) -> dict[str, float]:
+        pred = prediction_from_geojson(to_geojson(topo), source="test")  # type: ignore[arg-type]
+        return loop.losses(truth, pred, graded)  # type: ignore[no-any-return]
+
+    none = lost(gt)
+    assert none["split"] == none["merged"] == none["both"] == 0.0
+    w, h = truth.plan.extent_m
+    whole = truth_as_topology(truth)
+    whole.regions = [whole.regions[0]]
+    whole.regions[0].polygon = box(0, 0, w, h)
+    merged = lost(whole)
+    assert merged["n_merged"] == len(truth.rooms) and merged["split"] == 0.0
+    halves = truth_as_topology(truth)
+    regions = []
+    for r in halves.regions:
+        x0, y0, x1, y1 = r.polygon.bounds
+        for k, (a, b) in enumerate(((x0, (x0 + x1) / 2), ((x0 + x1) / 2, x1))):
+            part = r.polygon.intersection(box(a, y0, b, y1))
+            if isinstance(part, Polygon) and part.area > 0:
+                regions.append(replace(r, id=f"{r.id}-{k}", polygon=part))
+    halves.regions = regions
+    half = lost(halves)
+    assert half["n_split"] >= 0.8 * len(truth.rooms) and half["merged"] == 0.0

@@ -1,0 +1,197 @@
+"""Quick loop for topology work: re-run only topology and scoring on the 14 dev plans.
+
+``make eval`` runs the whole chain (simulate → ingest → votes → topology → export → score) and
+takes ten minutes and more; a change to the topology stage needs only the last three. This tool
+caches each plan's thresholded Linkage Diagram (built once from the week ``make eval`` simulated,
+through the real CLI ``ingest`` and ``refresh``), then runs :func:`treadmap.topology.build_topology`
+and the scorer in-process on every plan (about 20 s for 14 plans on 2 cores), printing the
+rooms-entered metrics of ``make eval`` and where the mean IoU is lost:
+
+* *split* — the room's best segment covers less than 75 % of it;
+* *merged* — more than 25 % of its best segment lies outside it;
+
+and predicted doorways by distance to the nearest GT doorway. Its figures equal ``make eval``'s
+for the same code and week (same sightings, settings and scorer); ``make eval`` stays the figure
+of record.
+
+Usage::
+
+    .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
+        [--json rows.json]
+
+Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
+weeks. To try a variant of the package without touching this checkout, put its ``plugin``
+directory first on ``PYTHONPATH``; the diagrams are cached by the sightings and the vote
+stage's code (``jobs/``, ``linkage.py``, ``ingest.py``), so they are reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import evalchain as ec  # noqa: E402
+
+KEYS = [("precision", "P"), ("recall", "R"), ("mean_iou", "mIoU"), ("door_f1", "door F1"),
+        ("adjacency_f1", "adj F1")]
+DISTANCE_BINS_M = (0.5, 1.0, 1.5)
+
+
+def sightings_of(plan: str, seed: int) -> Path:
+    """The newest simulated week of *plan* for *seed* in the eval cache."""
+    found = sorted((ec.CACHE / "sightings").glob(f"{plan}-s{seed}-*.parquet"),
+                   key=lambda p: p.stat().st_mtime)
+    if not found:
+        raise SystemExit(f"no simulated week of {plan} (seed {seed}) in {ec.CACHE / 'sightings'}:"
+                         f" run `make eval` (or tools/evalchain.py --seed {seed}) first")
+    return found[-1]
+
+
+def _vote_code() -> str:
+    files = [ec.PKG / "linkage.py", ec.PKG / "ingest.py", ec.PKG / "pipeline.py",
+             ec.PKG / "config.py", ec.PKG / "model.py"]
+    files += sorted(p for p in (ec.ROOT / "jobs").rglob("*") if p.is_file())
+    return ec._sha(*(f"{p.relative_to(ec.ROOT)}:{ec._file_sha(p)}" for p in files))
+
+
+def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
+    """(LinkageDiagram, TopologySettings) of the plan's week, cached under eval-cache/ld."""
+    sight = sightings_of(plan, seed)
+    key = ec._sha(ec._file_sha(sight), _vote_code())[:16]
+    out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
+    if out.exists():
+        return pickle.loads(out.read_bytes())
+    from treadmap import linkage
+    from treadmap.config import load_settings
+    from treadmap.pipeline import select_window, votes_dir
+
+    with tempfile.TemporaryDirectory(prefix="topoloop-") as tmp:
+        state = str(Path(tmp) / "state")
+        for args in (["ingest", str(sight)], ["refresh", "--no-publish"]):
+            subprocess.run([*ec.TREADMAP, "--state", state, *args], check=True,
+                           capture_output=True)
+        s = load_settings(None, state=state)
+        window = select_window(s, until=None, epoch_days=None)
+        ld = linkage.epoch_diagram([votes_dir(s.state, d) / "edges.parquet" for d in window],
+                                   [votes_dir(s.state, d) / "cells.parquet" for d in window],
+                                   grid=s.linkage.grid, keep=s.linkage.keep,
+                                   min_persons=s.privacy.min_persons)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_out = out.with_suffix(".tmp")
+    tmp_out.write_bytes(pickle.dumps((ld, s.topology)))
+    tmp_out.replace(out)
+    return ld, s.topology
+
+
+def graded_rooms(truth: Any, sight: Path) -> Any:
+    """GT rooms people entered (index = room label), as ``make eval`` grades them."""
+    from treadmap.evaluate import (
+        MIN_SIGHTINGS,
+        _sightings_xy,
+        read_sightings_xy,
+        sightings_per_room,
+    )
+
+    x, y = _sightings_xy(read_sightings_xy(sight))
+    return sightings_per_room(truth, x, y) >= MIN_SIGHTINGS
+
+
+def losses(truth: Any, prediction: Any, graded: Any) -> dict[str, float]:
+    """IoU lost over the GT rooms flagged in *graded*, by cause (module docstring)."""
+    from treadmap.evaluate import geodesic_fill, rasterise_regions
+
+    raw = rasterise_regions(prediction.regions, shape=truth.shape, resolution=truth.resolution)
+    filled = geodesic_fill(raw, truth.plan.free | (truth.labels > 0))
+    n_seg, n_rooms = len(prediction.regions), len(truth.rooms)
+    m = truth.labels > 0
+    cont = np.bincount(truth.labels[m].astype(np.int64) * (n_seg + 1) + filled[m],
+                       minlength=(n_rooms + 1) * (n_seg + 1)).reshape(n_rooms + 1, n_seg + 1)
+    room_px, seg_px = cont.sum(1), cont[1:, 1:].sum(0)
+    out = dict.fromkeys(("split", "merged", "both", "rest", "n_split", "n_merged", "n_both"),
+                        0.0)
+    min_px = 1.0 / truth.resolution ** 2
+    for r in range(1, n_rooms + 1):
+        if not graded[r] or room_px[r] < min_px or n_seg == 0:
+            continue
+        inter = cont[r, 1:]
+        iou = inter / (room_px[r] + seg_px - inter)
+        s = int(np.argmax(iou))
+        split = inter[s] < 0.75 * room_px[r]
+        merged = inter[s] < 0.75 * seg_px[s]
+        kind = "both" if split and merged else "split" if split else "merged" if merged \
+            else "rest"
+        out[kind] += float(1.0 - iou[s])
+        if kind != "rest":
+            out["n_" + kind] += 1
+    return out
+
+
+def run_plan(args: tuple[str, int]) -> dict[str, Any]:
+    """Topology, export round trip and scores of one plan (a worker process)."""
+    plan, seed = args
+    from treadmap.evaluate import read_sightings_xy, score
+    from treadmap.export import prediction_from_geojson, to_geojson
+    from treadmap.topology import build_topology
+
+    ld, settings = diagram_of(plan, seed)
+    topo = build_topology(ld, settings=settings)
+    doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
+    truth = ec._truth(plan, 0.05)
+    prediction = prediction_from_geojson(doc, source=plan)
+    sight = sightings_of(plan, seed)
+    entered = score(truth, prediction, sightings=read_sightings_xy(sight)).to_dict()["entered"]
+    row: dict[str, Any] = {"plan": plan, "regions": len(topo.regions),
+                           "doorways": len(topo.doorways), "objects": len(topo.objects),
+                           **ec._metrics(entered)}
+    gt = np.array([(d.x, d.y) for d in truth.doorways], dtype=float).reshape(-1, 2)
+    hist = [0] * (len(DISTANCE_BINS_M) + 1)
+    for d in prediction.doorways or []:
+        dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
+        hist[int(np.searchsorted(DISTANCE_BINS_M, dist))] += 1
+    row["door_distance_hist"] = hist
+    row["losses"] = losses(truth, prediction, graded_rooms(truth, sight))
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--plans", default="")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args(argv)
+    plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
+    with ProcessPoolExecutor(max(1, a.jobs)) as ex:
+        rows = list(ex.map(run_plan, [(p, a.seed) for p in plans]))
+    print(f"{'plan':18s} " + " ".join(f"{h:>7s}" for _, h in KEYS)
+          + "   regions doorways objects   IoU lost: split / merged / both")
+    for r in rows:
+        lo = r["losses"]
+        print(f"{r['plan']:18s} " + " ".join(f"{r[k]:7.3f}" for k, _ in KEYS)
+              + f"   {r['regions']:7d} {r['doorways']:8d} {r['objects']:7d}   "
+              f"{lo['split']:5.2f} ({int(lo['n_split'])}) / {lo['merged']:5.2f} "
+              f"({int(lo['n_merged'])}) / {lo['both']:5.2f} ({int(lo['n_both'])})")
+    print(f"{'mean':18s} " + " ".join(f"{np.mean([r[k] for r in rows]):7.3f}" for k, _ in KEYS))
+    total = {k: sum(r["losses"][k] for r in rows) for k in ("split", "merged", "both", "rest")}
+    hist = np.sum([r["door_distance_hist"] for r in rows], axis=0)
+    print("IoU lost over all graded rooms: " + ", ".join(f"{k} {v:.1f}" for k, v in total.items()))
+    print("doorways by distance to the nearest GT doorway: "
+          + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
+              ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], hist, strict=True)))
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
