@@ -40,8 +40,9 @@ def _box(m: np.ndarray, x0: float, y0: float, x1: float, y1: float, v: bool) -> 
     m[h - round(y1 / RES): h - round(y0 / RES), round(x0 / RES): round(x1 / RES)] = v
 
 
-def office(*, door_ab: bool, table: tuple[float, float]) -> FloorPlan:
-    """The scenario plan, with or without the A–B door, the table centred at *table*."""
+def office(*, door_ab: bool, table: tuple[float, float] | None) -> FloorPlan:
+    """The scenario plan, with or without the A–B door, the table centred at *table* (none
+    when None)."""
     m = np.zeros((round(8.4 / RES), round(14.4 / RES)), dtype=bool)
     for x0, y0, x1, y1 in ROOMS.values():
         _box(m, x0, y0, x1, y1, True)
@@ -49,7 +50,8 @@ def office(*, door_ab: bool, table: tuple[float, float]) -> FloorPlan:
     _box(m, 10.0, 2.1, 11.0, 2.5, True)
     if door_ab:
         _box(m, 6.9, 5.0, 7.3, 6.0, True)
-    _box(m, table[0] - 1.0, table[1] - 0.5, table[0] + 1.0, table[1] + 0.5, False)
+    if table is not None:
+        _box(m, table[0] - 1.0, table[1] - 0.5, table[0] + 1.0, table[1] + 0.5, False)
     return FloorPlan(m, RES, "scenario")
 
 

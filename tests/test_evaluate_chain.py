@@ -12,13 +12,18 @@ import pytest
 from conftest import ROOT, shared_path
 
 
-def load_chain() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("evalchain", ROOT / "tools" / "evalchain.py")
+def load_tool(name: str) -> ModuleType:
+    """``tools/NAME.py`` as module *name* (registered, so that tools importing it find it)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
     assert spec and spec.loader
     mod = importlib.util.module_from_spec(spec)
-    sys.modules["evalchain"] = mod
+    sys.modules[name] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+def load_chain() -> ModuleType:
+    return load_tool("evalchain")
 
 
 DEV = ["Freiburg101_scan", "Freiburg52_scan", "lab_a_scan", "lab_b_scan", "lab_d_scan",
@@ -69,15 +74,6 @@ def test_unknown_plan_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert "unknown plan" in capsys.readouterr().out
 
 
-def load_loop() -> ModuleType:
-    load_chain()  # topoloop imports it by name
-    spec = importlib.util.spec_from_file_location("topoloop", ROOT / "tools" / "topoloop.py")
-    assert spec and spec.loader
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_topoloop_attributes_the_iou_lost() -> None:
     # tools/topoloop.py: the GT itself loses nothing; one region over the whole plan loses each
     # room's IoU to merging, and every room split in two halves loses it to splitting
@@ -90,7 +86,8 @@ def test_topoloop_attributes_the_iou_lost() -> None:
     from treadmap.export import prediction_from_geojson, to_geojson
 
     shared_path("floorplans", "ipa")
-    loop = load_loop()
+    load_chain()  # topoloop imports it by name
+    loop = load_tool("topoloop")
     truth = loop.ec._truth("Freiburg52_scan", 0.05)
     graded = np.ones(len(truth.rooms) + 1, dtype=bool)
     graded[0] = False

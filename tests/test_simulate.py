@@ -12,6 +12,7 @@ from scipy import ndimage as ndi
 from typer.testing import CliRunner
 
 from conftest import shared_path
+from test_drift_scenario import office  # the scenario building: corridor, rooms A and B
 from treadmap.cli import app
 from treadmap.errors import InputError
 from treadmap.floorplan import FloorPlan, load_plan, read_grey
@@ -228,37 +229,20 @@ def test_site_seed_keeps_the_staff_and_the_building_across_days(small_run) -> No
     assert other.layout.places != res.layout.places
 
 
-def _rooms_off_a_corridor(*, inner_door: bool) -> FloorPlan:
-    """Corridor along the bottom, rooms A and B above it (a door each), and a door between
-    A and B when *inner_door* (0.05 m pixels, 14.4 m x 8.4 m)."""
-    res = 0.05
-    m = np.zeros((168, 288), dtype=bool)
-
-    def box(x0: float, y0: float, x1: float, y1: float) -> None:
-        m[168 - round(y1 / res): 168 - round(y0 / res), round(x0 / res): round(x1 / res)] = True
-
-    for b in ((0.2, 0.2, 14.2, 2.2), (0.2, 2.4, 7.0, 8.2), (7.2, 2.4, 14.2, 8.2),
-              (3.0, 2.1, 4.0, 2.5), (10.0, 2.1, 11.0, 2.5)):
-        box(*b)
-    if inner_door:
-        box(6.9, 5.0, 7.3, 6.0)
-    return FloorPlan(m, res, "rooms-off-a-corridor")
-
-
 def test_site_seed_keeps_the_staff_when_a_door_is_closed() -> None:
     """Closing a door between two rooms (both still reachable) leaves the staff where it was:
     desks, meeting seats and visit points stay, but for a few in the rooms beside the door
     (its wall is now whole, so the space near the wall changed there), and the dead spots
     away from the door stay. It reshuffled every place before."""
-    before = run(_rooms_off_a_corridor(inner_door=True), truth=None, people=20, hours=0.2,
+    before = run(office(door_ab=True, table=None), truth=None, people=20, hours=0.2,
                  seed=1, site_seed=5)
-    after = run(_rooms_off_a_corridor(inner_door=False), truth=None, people=20, hours=0.2,
+    after = run(office(door_ab=False, table=None), truth=None, people=20, hours=0.2,
                 seed=2, site_seed=5)
     same = [p == q for p, q in zip(before.layout.places, after.layout.places, strict=True)]
     assert sum(same) >= 0.75 * len(same)
     assert all(s for s, p in zip(same, before.layout.places, strict=True) if p[1] < 2.2)
     sensor = SensorModel(doorway_dead_fraction=0.5)
-    dead = [dead_zones(_rooms_off_a_corridor(inner_door=d).free, 0.05, sensor=sensor,
+    dead = [dead_zones(office(door_ab=d, table=None).free, 0.05, sensor=sensor,
                        rng=np.random.default_rng([5, 2]), doors=doors)
             for d, doors in ((True, [(7.1, 5.5), (3.5, 2.3), (10.5, 2.3)]),
                              (False, [(3.5, 2.3), (10.5, 2.3)]))]
@@ -272,7 +256,7 @@ def test_desks_visit_points_and_seats_are_picked_independently() -> None:
     """Each kind of place has its own random order: a visit point or a meeting seat is not
     a desk again, and desks that fit 1 m apart are distinct (one shared order put the first
     visit point of a room on a desk, and a room's extra desks on the first ones)."""
-    lay = run(_rooms_off_a_corridor(inner_door=True), truth=None, people=20, hours=0.2,
+    lay = run(office(door_ab=True, table=None), truth=None, people=20, hours=0.2,
               seed=1, site_seed=5).layout
     desks = {lay.places[d] for d in lay.desks}
     assert len(desks) == len(lay.desks)

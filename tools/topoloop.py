@@ -93,16 +93,12 @@ def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
     return ld, s.topology
 
 
-def graded_rooms(truth: Any, sight: Path) -> Any:
-    """GT rooms people entered (index = room label), as ``make eval`` grades them."""
-    from treadmap.evaluate import (
-        MIN_SIGHTINGS,
-        _sightings_xy,
-        read_sightings_xy,
-        sightings_per_room,
-    )
+def graded_rooms(truth: Any, sightings: Any) -> Any:
+    """GT rooms people entered (index = room label), as ``make eval`` grades them, from the
+    *sightings* table (:func:`treadmap.evaluate.read_sightings_xy`)."""
+    from treadmap.evaluate import MIN_SIGHTINGS, _sightings_xy, sightings_per_room
 
-    x, y = _sightings_xy(read_sightings_xy(sight))
+    x, y = _sightings_xy(sightings)
     return sightings_per_room(truth, x, y) >= MIN_SIGHTINGS
 
 
@@ -148,8 +144,8 @@ def run_plan(args: tuple[str, int]) -> dict[str, Any]:
     doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
     truth = ec._truth(plan, 0.05)
     prediction = prediction_from_geojson(doc, source=plan)
-    sight = sightings_of(plan, seed)
-    entered = score(truth, prediction, sightings=read_sightings_xy(sight)).to_dict()["entered"]
+    sightings = read_sightings_xy(sightings_of(plan, seed))  # read once: scores and losses
+    entered = score(truth, prediction, sightings=sightings).to_dict()["entered"]
     row: dict[str, Any] = {"plan": plan, "regions": len(topo.regions),
                            "doorways": len(topo.doorways), "objects": len(topo.objects),
                            **ec._metrics(entered)}
@@ -159,7 +155,7 @@ def run_plan(args: tuple[str, int]) -> dict[str, Any]:
         dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
         hist[int(np.searchsorted(DISTANCE_BINS_M, dist))] += 1
     row["door_distance_hist"] = hist
-    row["losses"] = losses(truth, prediction, graded_rooms(truth, sight))
+    row["losses"] = losses(truth, prediction, graded_rooms(truth, sightings))
     return row
 
 
