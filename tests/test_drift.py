@@ -37,29 +37,43 @@ def _table(oid: str, cx: float, cy: float, region: str, *, w: float = 2.0, h: fl
                        0.0, region)
 
 
+#: The walls between the fixture's spaces: linked space ends at a wall, and only a doorway's
+#: bridge joins the floors either side of it (as in movement mode's linked space).
+WALL = 0.2
+
+
 def building(epoch: str, *, prefix: str = "", dx: float = 0.0,
              doors: tuple[str, ...] = ("AC", "BC", "AB"),
              table_at: tuple[float, float] | None = (7.0, 4.0), labels: bool = True,
              extra_room: bool = False) -> Topology:
-    """Corridor C along the bottom, rooms A (left) and B (right) above it, doors A–C, B–C, A–B,
-    a table in B. *prefix* renames every id (ids are not stable between epochs); *dx* jitters."""
+    """Corridor C along the bottom, rooms A (left) and B (right) above it, walls between them,
+    doors A–C, B–C, A–B, a table in B (a hole in B's walked floor). *prefix* renames every id
+    (ids are not stable between epochs); *dx* jitters."""
     p = prefix
+    w = WALL
     regions = [
         _region(p + "C", 0 + dx, 0, 10 + dx, 2, kind="corridor",
                 label="Corridor" if labels else None),
-        _region(p + "A", 0 + dx, 2, 4 + dx, 6, label="Kitchen" if labels else None),
-        _region(p + "B", 4 + dx, 2, 10 + dx, 6, label="Room 12" if labels else None),
+        _region(p + "A", 0 + dx, 2 + w, 4 + dx, 6, label="Kitchen" if labels else None),
+        _region(p + "B", 4 + w + dx, 2 + w, 10 + dx, 6, label="Room 12" if labels else None),
     ]
     all_doors = {
-        "AC": _door(p + "dAC", p + "A", p + "C", 1.5 + dx, 2, 2.5 + dx, 2),
-        "BC": _door(p + "dBC", p + "B", p + "C", 6.5 + dx, 2, 7.5 + dx, 2),
-        "AB": _door(p + "dAB", p + "A", p + "B", 4 + dx, 3.5, 4 + dx, 4.5),
+        "AC": _door(p + "dAC", p + "A", p + "C", 1.5 + dx, 2 + w / 2, 2.5 + dx, 2 + w / 2),
+        "BC": _door(p + "dBC", p + "B", p + "C", 6.5 + dx, 2 + w / 2, 7.5 + dx, 2 + w / 2),
+        "AB": _door(p + "dAB", p + "A", p + "B", 4 + w / 2 + dx, 3.5, 4 + w / 2 + dx, 4.5),
     }
     doorways = [all_doors[k] for k in doors]
     if extra_room:
-        regions.append(_region(p + "D", 10 + dx, 0, 14 + dx, 4))
-        doorways.append(_door(p + "dCD", p + "C", p + "D", 10 + dx, 0.5, 10 + dx, 1.5))
-    objects = [] if table_at is None else [_table(p + "t1", table_at[0] + dx, table_at[1], p + "B")]
+        regions.append(_region(p + "D", 10 + w + dx, 0, 14 + dx, 4))
+        doorways.append(_door(p + "dCD", p + "C", p + "D", 10 + w / 2 + dx, 0.5,
+                              10 + w / 2 + dx, 1.5))
+    objects = []
+    if table_at is not None:
+        t = _table(p + "t1", table_at[0] + dx, table_at[1], p + "B")
+        objects.append(t)
+        b = regions[2]
+        b.polygon = b.polygon.difference(t.polygon)
+        b.area_m2 = b.polygon.area
     return Topology(regions=regions, doorways=doorways, objects=objects, meta={"epoch": epoch})
 
 
@@ -82,7 +96,7 @@ def test_closed_doorway_between_rooms_only_that_event() -> None:
     e = ev[0]
     assert e.epoch == "e2" and e.previous_epoch == "e1"
     assert [s.id for s in e.subjects] == ["dAB", "A", "B"]
-    assert e.position == pytest.approx((4.0, 4.0))
+    assert e.position == pytest.approx((4.0 + WALL / 2, 4.0))
     assert "Kitchen" in e.message and "Room 12" in e.message
 
 
@@ -127,10 +141,10 @@ def test_labels_inherited_through_match() -> None:
 def test_merge_absorbs_inner_doorway() -> None:
     prev = building("e1")
     curr = building("e2", prefix="n")
-    ab = box(0, 2, 10, 6)
+    ab = box(0, 2 + WALL, 10, 6)  # the wall between A and B is gone: one room
     curr.regions = [r for r in curr.regions if r.id == "nC"] + [Region("nAB", ab, ab.area, "room")]
-    curr.doorways = [_door("n1", "nAB", "nC", 1.5, 2, 2.5, 2),
-                     _door("n2", "nAB", "nC", 6.5, 2, 7.5, 2)]
+    curr.doorways = [_door("n1", "nAB", "nC", 1.5, 2.1, 2.5, 2.1),
+                     _door("n2", "nAB", "nC", 6.5, 2.1, 7.5, 2.1)]
     curr.objects = [_table("nt", 7, 4, "nAB")]
     ev = diff_epochs(prev, curr, min_overlap=0.5)
     assert types(ev) == ["spaces_merged"]
@@ -142,9 +156,10 @@ def test_merge_absorbs_inner_doorway() -> None:
 
 def test_split_is_the_inverse_of_merge() -> None:
     prev = building("e1")
-    ab = box(0, 2, 10, 6)
+    ab = box(0, 2 + WALL, 10, 6)  # one room, then a wall with a door is built across it
     prev.regions = [r for r in prev.regions if r.id == "C"] + [Region("AB", ab, ab.area, "room")]
-    prev.doorways = [_door("d1", "AB", "C", 1.5, 2, 2.5, 2), _door("d2", "AB", "C", 6.5, 2, 7.5, 2)]
+    prev.doorways = [_door("d1", "AB", "C", 1.5, 2.1, 2.5, 2.1),
+                     _door("d2", "AB", "C", 6.5, 2.1, 7.5, 2.1)]
     prev.objects = [_table("t", 7, 4, "AB")]
     ev = diff_epochs(prev, building("e2", prefix="n", labels=False), min_overlap=0.5)
     assert types(ev) == ["space_split"]
@@ -165,7 +180,7 @@ def test_appeared_room_explains_its_doorway() -> None:
     ev = diff_epochs(building("e1"), building("e2", extra_room=True), min_overlap=0.5)
     assert types(ev) == ["space_appeared"]
     assert ev[0].subjects[0].id == "D" and ev[0].detail["doorways"] == ["dCD"]
-    assert ev[0].position == pytest.approx((12.0, 2.0))
+    assert ev[0].position == pytest.approx((12.0 + WALL / 2, 2.0))
 
 
 def test_object_moved_removed_appeared() -> None:
@@ -182,10 +197,76 @@ def test_object_moved_removed_appeared() -> None:
 
 
 def test_object_moved_to_another_room_is_removal_plus_appearance() -> None:
-    curr = building("e2")
-    curr.objects = [_table("t1", 2.0, 4.0, "A")]
+    curr = building("e2", table_at=None)  # people walk where it stood
+    curr.objects = [_table("t1", 2.0, 4.0, "A")]  # where they walked before
     ev = diff_epochs(building("e1"), curr, min_overlap=0.5)
     assert types(ev) == ["object_removed", "object_appeared"]
+
+
+# ---- the floor's evidence: the same floor cut differently is no change ---------------------
+
+
+def lanes(epoch: str, *, cut_at: float | None = None, door_y: float = 2.0,
+          prefix: str = "") -> Topology:
+    """Movement-mode floor: a corridor walked as a 1 m lane (y 0.5–1.5, x 0–10), a 0.8 m lane
+    from it up to room B (x 7.6–8.4), B's walked floor (x 6–10, y 4.2–7) above its wall. The
+    doorway B–corridor is cut across the up lane at *door_y*; the corridor lane is one region,
+    or two when *cut_at* (a clearance minimum on the lane) is given."""
+    p = prefix
+    corridor = box(0, 0.5, 10, 1.5).union(box(7.6, 1.5, 8.4, door_y))
+    b = box(6, 4.2, 10, 7).union(box(7.6, door_y, 8.4, 4.2))
+    regions = [_region(p + "B", 0, 0, 1, 1)]
+    regions[0].polygon, regions[0].area_m2 = b, b.area
+    doorways = [_door(p + "dB", p + "B", p + "C", 7.6, door_y, 8.4, door_y)]
+    if cut_at is None:
+        pieces = [(p + "C", corridor)]
+    else:
+        pieces = [(p + "C", corridor.intersection(box(cut_at, 0, 10, 10))),
+                  (p + "C2", corridor.intersection(box(0, 0, cut_at, 10)))]
+        doorways.append(_door(p + "dC", p + "C", p + "C2", cut_at, 0.5, cut_at, 1.5))
+    for rid, poly in pieces:
+        regions.append(Region(rid, poly, poly.area, "corridor"))
+    return Topology(regions=regions, doorways=doorways, objects=[], meta={"epoch": epoch})
+
+
+def test_corridor_cut_or_whole_is_no_merge_or_split() -> None:
+    # a clearance minimum on the lane cuts the corridor in one epoch and not the next:
+    # the same walked floor, through the same passage — no spaces_merged, no space_split
+    cut, whole = lanes("e1", cut_at=4.0), lanes("e2", prefix="n")
+    assert diff_epochs(cut, whole, min_overlap=0.5) == []
+    assert diff_epochs(whole, cut, min_overlap=0.5) == []
+
+
+def test_doorway_placed_further_along_the_same_lane_is_no_change() -> None:
+    # the critical line across the lane to B sits 1.5 m further up: people still walk there
+    ev = diff_epochs(lanes("e1", door_y=2.0), lanes("e2", door_y=3.5, prefix="n"),
+                     min_overlap=0.5)
+    assert ev == []
+
+
+def test_a_corridor_end_cut_off_is_no_new_space() -> None:
+    # the corridor's end, walked in both epochs, is cut off as a piece of its own: it was
+    # entered through its doorway before, so no space appeared
+    ev = diff_epochs(lanes("e1"), lanes("e2", cut_at=2.0, prefix="n"), min_overlap=0.5)
+    assert ev == []
+
+
+def test_a_wider_passage_where_a_doorway_was_is_a_merge() -> None:
+    # the same cut corridor, but the lane now runs 3 m wide past the old cut: a wall is gone
+    prev = lanes("e1", cut_at=4.0)
+    curr = lanes("e2", prefix="n")
+    wide = curr.regions[1].polygon.union(box(2.0, 1.5, 6.0, 3.5))
+    curr.regions[1] = Region("nC", wide, wide.area, "corridor")
+    assert types(diff_epochs(prev, curr, min_overlap=0.5)) == ["spaces_merged"]
+
+
+def test_a_table_no_longer_enclosed_is_not_removed() -> None:
+    # nobody walks where the table stands, but the lanes round it no longer close: no object
+    # is found, yet its footprint is still unwalked — no object_removed
+    curr = building("e2", table_at=None)
+    open_hole = box(6.0, 3.5, 8.0, 6.0)  # the table's hole, open to B's unwalked wall side
+    curr.regions[2].polygon = curr.regions[2].polygon.difference(open_hole)
+    assert diff_epochs(building("e1"), curr, min_overlap=0.5) == []
 
 
 def test_match_regions_many_to_many_uses_assignment() -> None:

@@ -55,12 +55,13 @@ def office(*, door_ab: bool, table: tuple[float, float] | None) -> FloorPlan:
     return FloorPlan(m, RES, "scenario")
 
 
-def _ingest_days(settings: Settings, tmp: Path, plan: FloorPlan, days: list[int]) -> None:
+def _ingest_days(settings: Settings, tmp: Path, plan: FloorPlan, days: list[int], *,
+                 site: int) -> None:
     for d in days:
         start = dt.datetime(2026, 3, 1, 8, tzinfo=dt.UTC) + dt.timedelta(days=d)
         # one staff in one building: desks, entrance and dead spots stay; the days differ
         table = simulate.simulate(plan, truth=None, people=PEOPLE, hours=HOURS, days=1,
-                                  seed=100 + d, site_seed=100, start=start)
+                                  seed=site + d, site_seed=site, start=start)
         f = tmp / f"day{d}.parquet"
         pq.write_table(table, f)
         ingest_paths(settings, [f])
@@ -70,10 +71,16 @@ def _day(d: int) -> str:
     return (dt.date(2026, 3, 1) + dt.timedelta(days=d)).isoformat()
 
 
+#: A door is found when a doorway within this distance (m) of it joins a region of each of its
+#: two rooms. The critical line may sit anywhere on the lane through the door (the topology
+#: stage's precision is issue 4's doorway F1 at 0.5 m); drift needs which rooms it joins.
+DOOR_TOLERANCE_M = 2.0
+
+
 def _resolves_building(topo: Topology, *, door_ab: bool,
                        table: tuple[float, float]) -> list[str]:
     """What the topology misses of the plan as built (empty: rooms, doors and table found)."""
-    from shapely.geometry import Point
+    from shapely.geometry import Point, box
 
     missing = []
     found_rooms = set()
@@ -83,10 +90,15 @@ def _resolves_building(topo: Topology, *, door_ab: bool,
         if len(hit) != 1 or hit[0] in found_rooms:
             missing.append(f"room {name}")
         found_rooms.update(hit)
+    # the room a region lies in: most of its floor (walked lanes may cross a doorway a little)
+    room_of = {r.id: max(ROOMS, key=lambda n: r.polygon.intersection(box(*ROOMS[n])).area)
+               for r in topo.regions}
     for name, xy in DOORS.items():
         if name == "AB" and not door_ab:
             continue
-        if not any(math.dist(d.midpoint, xy) < 1.0 for d in topo.doorways):
+        if not any(math.dist(d.midpoint, xy) < DOOR_TOLERANCE_M
+                   and {room_of[d.connects[0]], room_of[d.connects[1]]} == set(name)
+                   for d in topo.doorways):
             missing.append(f"door {name}")
     if not any(math.dist((o.polygon.centroid.x, o.polygon.centroid.y), table) < 0.6
                for o in topo.objects):
@@ -107,25 +119,27 @@ def _refresh(s: Settings, *, door_ab: bool, table: tuple[float, float]) -> pipel
 
 
 @pytest.mark.slow
-def test_close_a_doorway_then_move_a_table(tmp_path: Path) -> None:
+@pytest.mark.parametrize("site", [100, 300])
+def test_close_a_doorway_then_move_a_table(tmp_path: Path, site: int) -> None:
+    """Two staffs (desks, entrance, dead spots and days all drawn from *site*)."""
     s = load_settings(None, env={"TREADMAP_ALERTS_JSONL": "alerts.jsonl",
                                  "TREADMAP_DRIFT_PERSIST_EPOCHS": "2"},
                       state=tmp_path / "state")
-    _ingest_days(s, tmp_path, office(door_ab=True, table=TABLE), [1, 2])
+    _ingest_days(s, tmp_path, office(door_ab=True, table=TABLE), [1, 2], site=site)
     assert _refresh(s, door_ab=True, table=TABLE).changes == []
 
     # close the A–B door: epoch 3–4 shows it (pending), epoch 4–5 confirms it
-    _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [3, 4])
+    _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [3, 4], site=site)
     assert _refresh(s, door_ab=False, table=TABLE).changes == []
-    _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [5])
+    _ingest_days(s, tmp_path, office(door_ab=False, table=TABLE), [5], site=site)
     closed = _refresh(s, door_ab=False, table=TABLE)
     assert [e.type for e in closed.changes] == ["doorway_closed"]
     assert math.dist(closed.changes[0].position, DOORS["AB"]) < 1.0
 
     # move the table (door still closed): epoch 6–7 pending, 7–8 confirms
-    _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [6, 7])
+    _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [6, 7], site=site)
     assert _refresh(s, door_ab=False, table=MOVED).changes == []
-    _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [8])
+    _ingest_days(s, tmp_path, office(door_ab=False, table=MOVED), [8], site=site)
     moved = _refresh(s, door_ab=False, table=MOVED)
     assert [e.type for e in moved.changes] == ["object_moved"]
     assert math.dist(moved.changes[0].detail["from"], TABLE) < 0.6

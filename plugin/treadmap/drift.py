@@ -18,6 +18,15 @@ of daily vote tables, §4) and this module compares two epochs' :class:`~treadma
 * **Objects** (paper §5, Fig. 12) are paired by centroid distance (same kind, similar size);
   pairs further apart than ``move_tolerance`` are ``object_moved``; the rest ``object_appeared`` /
   ``object_removed``.
+* **The floor's evidence.** Movement-mode segmentation jitters: a critical point moves along a
+  lane, a corridor is cut at a clearance minimum in one epoch and not the next (paper §5's
+  critical points follow the lanes people happen to walk). An event is raised only when the
+  walked floor itself (:func:`floor_of`) changed there: a doorway is closed only when its line
+  is no longer crossed (:func:`still_crossed`), opened only when it was not crossed before; a
+  merge only when the spaces now join through more than the old doorways' passages, a split
+  only when they joined through more before (:func:`through_same_passages`); a space appeared
+  (vanished) only when none of its doorways was crossed in the other epoch; an object is gone
+  only where people now walk, and new only where they walked (:func:`walked_share`).
 * **Reachability** between *labelled* spaces (operator semantics, paper §5) on the region
   adjacency graph via doorways (networkx): ``reachability_changed`` ("Kitchen is no longer
   reachable from Room 12").
@@ -296,6 +305,149 @@ def match_regions(
     return SpaceMatch(forward, backward, groups)
 
 
+# --------------------------------------------------------------------------------------------
+# The floor's evidence: did the building change, or only how its floor was cut?
+# --------------------------------------------------------------------------------------------
+
+#: A crossing is walked floor that passes a doorway line and goes on at least this far (m) on
+#: both sides (beyond the margin people keep from a door frame), within ``2 * CROSS_BEYOND_M``.
+CROSS_BEYOND_M = 0.75
+#: A passage at most this much (m) wider, at each end, than a doorway line is the same passage.
+PASSAGE_SLACK_M = 1.0
+#: Floor (m²) a piece must share with a space to count as part of it (a few cells).
+SHARED_FLOOR_M2 = 0.25
+#: Share of an object's footprint people must walk on before it counts as gone (or, walked
+#: before, as new): a table's hole that is merely no longer enclosed is still unwalked floor.
+OBJECT_WALKED_SHARE = 0.25
+#: Gap (m) closed when the regions of one epoch are joined into its floor (polygon seams).
+_SEAM_M = 0.01
+
+
+def floor_of(topology: Topology) -> Any:
+    """The walked floor of an epoch: the union of its regions' polygons (seams closed), bridged
+    at every doorway.
+
+    A doorway in a positioning dead spot joins two regions across floor nobody was seen on
+    (:func:`~treadmap.topology.movement.gap_doors`); its bridge, the shortest gap between the two
+    regions near the doorway as wide as the doorway, is floor people crossed all the same.
+    """
+    from shapely import shortest_line
+    from shapely.ops import unary_union
+
+    regions = {r.id: r.polygon for r in topology.regions if not r.polygon.is_empty}
+    parts = [g.buffer(_SEAM_M) for g in regions.values()]
+    for d in topology.doorways:
+        a, b = (regions.get(s) for s in d.connects)
+        if a is None or b is None or d.connects[0] == d.connects[1]:
+            continue
+        near = d.line.buffer(2.0 * CROSS_BEYOND_M)
+        la, lb = a.intersection(near), b.intersection(near)
+        if la.is_empty or lb.is_empty or la.distance(lb) <= 2.0 * _SEAM_M:
+            continue
+        parts.append(shortest_line(la, lb).buffer(max(0.5 * d.width_m, _SEAM_M)))
+    return unary_union(parts)
+
+
+def _parts(geom: Any) -> list[Any]:
+    return [g for g in getattr(geom, "geoms", [geom]) if not g.is_empty and g.area > 0.0]
+
+
+def _extended(line: Any, by: float) -> Any:
+    """*line*'s chord from its first to its last point, lengthened by *by* at both ends."""
+    from shapely.geometry import LineString
+
+    (x0, y0), (x1, y1) = line.coords[0], line.coords[-1]
+    n = math.hypot(x1 - x0, y1 - y0)
+    if n <= 0.0:
+        return line
+    ux, uy = (x1 - x0) / n, (y1 - y0) / n
+    return LineString([(x0 - by * ux, y0 - by * uy), (x1 + by * ux, y1 + by * uy)])
+
+
+def still_crossed(floor: Any, line: Any, side_a: Any, side_b: Any) -> bool:
+    """Whether people walk across *line* on *floor* — from *side_a* to *side_b*.
+
+    The doorway of one epoch is still open in another when that epoch's *floor*, within
+    ``2 * CROSS_BEYOND_M`` of the doorway's line, has one connected piece holding floor of both
+    sides at least :data:`CROSS_BEYOND_M` beyond the line (the sides are the two spaces the
+    doorway joined, in its own epoch). A door that was locked leaves the two rooms' floors apart
+    by the wall and the margins people keep from it; a doorway that is merely placed elsewhere
+    on the same walked path (segmentation jitter, paper §5's critical points move with the
+    lanes) is still crossed.
+
+    Examples
+    --------
+    >>> from shapely.geometry import LineString, box
+    >>> line = LineString([(2.0, 0.0), (2.0, 1.0)])
+    >>> a, b = box(0, 0, 2, 1), box(2, 0, 4, 1)
+    >>> still_crossed(box(0, 0, 4, 1), line, a, b)
+    True
+    >>> still_crossed(box(0, 0, 1.9, 1).union(box(2.1, 0, 4, 1)), line, a, b)
+    False
+    """
+    near = line.buffer(2.0 * CROSS_BEYOND_M)
+    beyond = line.buffer(CROSS_BEYOND_M)
+    sa = side_a.intersection(near).difference(beyond)
+    sb = side_b.intersection(near).difference(beyond)
+    for piece in _parts(floor.intersection(near)):
+        if (piece.intersection(sa).area >= SHARED_FLOOR_M2
+                and piece.intersection(sb).area >= SHARED_FLOOR_M2):
+            return True
+    return False
+
+
+def walked_share(obj: SpaceObject, floor: Any) -> float:
+    """Share of *obj*'s footprint (more than a seam inside its outline) that is walked *floor*.
+
+    Examples
+    --------
+    >>> from shapely.geometry import box
+    >>> from treadmap.model import SpaceObject
+    >>> table = SpaceObject("O1", box(0, 0, 2, 1), "table", (2.0, 1.0), 0.0)
+    >>> walked_share(table, box(-1, -1, 3, 0))       # people walk past it
+    0.0
+    >>> walked_share(table, box(-1, -1, 3, 2))       # people walk where it stood
+    1.0
+    """
+    inner = obj.polygon.buffer(-2.0 * _SEAM_M)
+    if inner.is_empty or inner.area <= 0.0:
+        return 0.0
+    return float(inner.intersection(floor).area / inner.area)
+
+
+def through_same_passages(space: Any, lines: Sequence[Any], spaces: Sequence[Any]) -> bool:
+    """Whether *space* (one epoch) joins the *spaces* (the other epoch) only through *lines*.
+
+    *lines* are the doorways that separated the *spaces*. Cut along each, lengthened by
+    :data:`PASSAGE_SLACK_M` at both ends: when no piece of *space* left holds floor of two of the
+    *spaces*, the passages between them are no wider than the doorways were (plus the slack), so
+    the same floor was only cut differently — not a wall removed (a merge) or built (a split),
+    which leave a wide connection, or none, where the doorway was.
+
+    Examples
+    --------
+    >>> from shapely.geometry import LineString, box
+    >>> corridor = box(0, 0, 6, 1)
+    >>> halves = [box(0, 0, 3, 1), box(3, 0, 6, 1)]
+    >>> through_same_passages(corridor, [LineString([(3, 0.2), (3, 0.8)])], halves)
+    True
+    >>> hall = box(0, 0, 6, 4)       # the wall between two rooms is gone
+    >>> through_same_passages(hall, [LineString([(3, 1.5), (3, 2.5)])],
+    ...                       [box(0, 0, 3, 4), box(3, 0, 6, 4)])
+    False
+    """
+    if not lines:
+        return False
+    cut = space
+    for line in lines:
+        cut = cut.difference(_extended(line, PASSAGE_SLACK_M).buffer(_SEAM_M))
+    for piece in _parts(cut):
+        held = sum(piece.intersection(s).area >= SHARED_FLOOR_M2 for s in spaces)
+        if held >= 2:
+            return False
+    return True
+
+
 def region_graph(topology: Topology) -> nx.Graph:
     """The region adjacency graph: regions as nodes, an edge per pair joined by a doorway."""
     g = nx.Graph()
@@ -426,6 +578,41 @@ def diff_epochs(
     explained_curr, inner_curr = explained_by_spaces(
         curr.doorways, appeared, [(tuple(ps), cs) for ps, cs in split_groups])
 
+    # a merge or split through the very passages the doorways were is the same floor cut
+    # differently (segmentation jitter): its doorways stay explained, but no event is raised
+    floor_p, floor_c = floor_of(prev), floor_of(curr)
+
+    def inner_lines(topo: Topology, ids: Sequence[str], within: Any) -> list[Any]:
+        s = set(ids)
+        return [d.line for d in topo.doorways
+                if d.connects[0] != d.connects[1] and set(d.connects) <= s
+                and d.line.intersects(within)]
+
+    merged_groups = [
+        (ps, cs) for ps, cs in merged_groups
+        if not through_same_passages(creg[cs[0]].polygon,
+                                     inner_lines(prev, ps, creg[cs[0]].polygon),
+                                     [preg[p].polygon for p in ps])]
+    split_groups = [
+        (ps, cs) for ps, cs in split_groups
+        if not through_same_passages(preg[ps[0]].polygon,
+                                     inner_lines(curr, cs, preg[ps[0]].polygon),
+                                     [creg[c].polygon for c in cs])]
+
+    def entered(r: Region, topo: Topology, floor: Any) -> bool:
+        """Whether people crossed one of *r*'s doorways (of *topo*) on the other epoch's
+        *floor*: then *r* was in use there too, only cut differently."""
+        reg = {x.id: x for x in topo.regions}
+        for d in topo.doorways:
+            if r.id in d.connects and d.connects[0] != d.connects[1]:
+                other = reg.get(d.connects[1] if d.connects[0] == r.id else d.connects[0])
+                if other is not None and still_crossed(floor, d.line, r.polygon, other.polygon):
+                    return True
+        return False
+
+    lone_prev = sorted(p for p in vanished if not entered(preg[p], prev, floor_c))
+    lone_curr = sorted(c for c in appeared if not entered(creg[c], curr, floor_p))
+
     cand_p = [d for d in prev.doorways if d.id not in explained_prev]
     cand_c = [d for d in curr.doorways if d.id not in explained_curr]
     big = 1e9
@@ -450,7 +637,7 @@ def diff_epochs(
                 matched_c.add(cand_c[j].id)
 
     # ---- space events -----------------------------------------------------------------------
-    for p_id in sorted(vanished):
+    for p_id in lone_prev:
         r = preg[p_id]
         events.append(ChangeEvent(
             "space_vanished", ce, pe, (_space(r, pe),), _centre(r.polygon),
@@ -458,7 +645,7 @@ def diff_epochs(
              "areaM2": r.area_m2, "kind": r.kind,
              "doorways": [d.id for d in doors_of(prev, [p_id])]},
         ))
-    for c_id in sorted(appeared):
+    for c_id in lone_curr:
         r = creg[c_id]
         events.append(ChangeEvent(
             "space_appeared", ce, pe, (_space(r, ce),), _centre(r.polygon),
@@ -489,12 +676,16 @@ def diff_epochs(
 
     # ---- doorway events -------------------------------------------------------------------
     def door_events(kind: EventType, doors: list[Doorway], matched: set[str],
-                    regions: Mapping[str, Region], epoch: str, message: str) -> None:
+                    regions: Mapping[str, Region], epoch: str, other: Any, message: str) -> None:
         """One *kind* event per unmatched doorway of *epoch*; *message* has a ``{}`` for the
-        names of the two spaces the doorway connects."""
+        names of the two spaces the doorway connects. A doorway still crossed on the *other*
+        epoch's floor raises nothing."""
         for d in sorted(doors, key=lambda d: d.id):
             if d.id in matched:
                 continue
+            sides = [regions[s].polygon for s in d.connects if s in regions]
+            if len(sides) == 2 and still_crossed(other, d.line, *sides):
+                continue  # the same path is walked across it in the other epoch
             names = [_name(regions[s]) if s in regions else s for s in d.connects]
             events.append(ChangeEvent(
                 kind, ce, pe,
@@ -505,15 +696,15 @@ def diff_epochs(
                  "widthM": d.width_m, "connects": list(d.connects)},
             ))
 
-    door_events("doorway_closed", cand_p, matched_p, preg, pe,
+    door_events("doorway_closed", cand_p, matched_p, preg, pe, floor_c,
                 "the doorway between {} is no longer used")
-    door_events("doorway_opened", cand_c, matched_c, creg, ce,
+    door_events("doorway_opened", cand_c, matched_c, creg, ce, floor_p,
                 "a new doorway between {} is in use")
 
     # ---- objects --------------------------------------------------------------------------
     events.extend(_object_events(
         prev, curr, match, vanished=vanished, appeared=appeared, pe=pe, ce=ce,
-        move_tolerance=move_tolerance, max_move=max_move,
+        move_tolerance=move_tolerance, max_move=max_move, floor_p=floor_p, floor_c=floor_c,
     ))
 
     # ---- reachability between labelled spaces -------------------------------------------
@@ -536,6 +727,8 @@ def _object_events(
     ce: str,
     move_tolerance: float,
     max_move: float,
+    floor_p: Any,
+    floor_c: Any,
 ) -> list[ChangeEvent]:
     out: list[ChangeEvent] = []
     po = [o for o in prev.objects if o.region not in vanished]
@@ -579,8 +772,13 @@ def _object_events(
                      "kind": o.kind, "sizeM": list(o.size_m), "region": o.region},
                 ))
 
-    unpaired("object_removed", po, paired_p, pe, "the {kind} at {at} is gone")
-    unpaired("object_appeared", co, paired_c, ce, "a {kind} appeared at {at}")
+    # an object is gone only where people now walk, and new only where they walked before
+    # (movement alone: a hole in linked space that is no longer closed is no evidence)
+    unpaired("object_removed", [o for o in po if walked_share(o, floor_c) >= OBJECT_WALKED_SHARE],
+             paired_p, pe, "the {kind} at {at} is gone")
+    unpaired("object_appeared",
+             [o for o in co if walked_share(o, floor_p) >= OBJECT_WALKED_SHARE],
+             paired_c, ce, "a {kind} appeared at {at}")
     for a, b, dist in sorted(pairs, key=lambda t: t[0].id):
         if dist > move_tolerance:
             out.append(ChangeEvent(
