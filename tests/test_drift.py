@@ -381,3 +381,16 @@ def test_empty_state_loads_empty(tmp_path) -> None:  # type: ignore[no-untyped-d
     with duckdb.connect(str(tmp_path / "s.duckdb")) as con:
         h = load_hysteresis(con, persist_epochs=3)
     assert h.baseline is None and h.persist_epochs == 3
+
+
+def test_invalid_polygons_read_back_are_repaired() -> None:
+    # a bow-tie region (self-intersecting, as a polygon read back from elsewhere may be) must
+    # not break the comparison: the floor's evidence repairs it first
+    from shapely.geometry import Polygon
+
+    prev = building("e1")
+    curr = building("e2", doors=("AC", "BC"))
+    bow = Polygon([(0, 2.2), (4, 6), (4, 2.2), (0, 6)])
+    assert not bow.is_valid
+    curr.regions[1] = Region("A", bow, 8.0, "room", "Kitchen")
+    assert types(diff_epochs(prev, curr, min_overlap=0.3)) == ["doorway_closed"]

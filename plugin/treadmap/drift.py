@@ -334,7 +334,7 @@ def floor_of(topology: Topology) -> Any:
     from shapely import shortest_line
     from shapely.ops import unary_union
 
-    regions = {r.id: r.polygon for r in topology.regions if not r.polygon.is_empty}
+    regions = {r.id: _valid(r.polygon) for r in topology.regions if not r.polygon.is_empty}
     parts = [g.buffer(_SEAM_M) for g in regions.values()]
     for d in topology.doorways:
         a, b = (regions.get(s) for s in d.connects)
@@ -346,6 +346,22 @@ def floor_of(topology: Topology) -> Any:
             continue
         parts.append(shortest_line(la, lb).buffer(max(0.5 * d.width_m, _SEAM_M)))
     return unary_union(parts)
+
+
+def _valid(geom: Any) -> Any:
+    """*geom*, repaired when invalid (a polygon read back from elsewhere may self-touch)."""
+    import shapely
+
+    return geom if geom.is_valid else shapely.make_valid(geom)
+
+
+def _repaired(topology: Topology) -> Topology:
+    """*topology* itself, or a copy whose invalid region polygons are repaired."""
+    if all(r.polygon.is_valid for r in topology.regions):
+        return topology
+    regions = [r if r.polygon.is_valid else replace(r, polygon=_valid(r.polygon))
+               for r in topology.regions]
+    return replace(topology, regions=regions)
 
 
 def _parts(geom: Any) -> list[Any]:
@@ -387,8 +403,8 @@ def still_crossed(floor: Any, line: Any, side_a: Any, side_b: Any) -> bool:
     """
     near = line.buffer(2.0 * CROSS_BEYOND_M)
     beyond = line.buffer(CROSS_BEYOND_M)
-    sa = side_a.intersection(near).difference(beyond)
-    sb = side_b.intersection(near).difference(beyond)
+    sa = _valid(side_a).intersection(near).difference(beyond)
+    sb = _valid(side_b).intersection(near).difference(beyond)
     for piece in _parts(floor.intersection(near)):
         if (piece.intersection(sa).area >= SHARED_FLOOR_M2
                 and piece.intersection(sb).area >= SHARED_FLOOR_M2):
@@ -409,7 +425,7 @@ def walked_share(obj: SpaceObject, floor: Any) -> float:
     >>> walked_share(table, box(-1, -1, 3, 2))       # people walk where it stood
     1.0
     """
-    inner = obj.polygon.buffer(-2.0 * _SEAM_M)
+    inner = _valid(obj.polygon).buffer(-2.0 * _SEAM_M)
     if inner.is_empty or inner.area <= 0.0:
         return 0.0
     return float(inner.intersection(floor).area / inner.area)
@@ -438,9 +454,10 @@ def through_same_passages(space: Any, lines: Sequence[Any], spaces: Sequence[Any
     """
     if not lines:
         return False
-    cut = space
+    cut = _valid(space)
     for line in lines:
         cut = cut.difference(_extended(line, PASSAGE_SLACK_M).buffer(_SEAM_M))
+    spaces = [_valid(s) for s in spaces]
     for piece in _parts(cut):
         held = sum(piece.intersection(s).area >= SHARED_FLOOR_M2 for s in spaces)
         if held >= 2:
@@ -539,6 +556,7 @@ def diff_epochs(
     """
     pe = _epoch_of(prev, prev_epoch, "previous")
     ce = _epoch_of(curr, curr_epoch, "current")
+    prev, curr = _repaired(prev), _repaired(curr)
     match = match_regions(prev.regions, curr.regions, min_overlap=min_overlap)
     preg = {r.id: r for r in prev.regions}
     creg = {r.id: r for r in curr.regions}
