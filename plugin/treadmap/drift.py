@@ -53,6 +53,7 @@ from typing import Any, Literal
 import networkx as nx
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from shapely import make_valid
 from shapely.strtree import STRtree
 
 from treadmap.model import Doorway, Region, SpaceObject, Topology
@@ -334,7 +335,7 @@ def floor_of(topology: Topology) -> Any:
     from shapely import shortest_line
     from shapely.ops import unary_union
 
-    regions = {r.id: _valid(r.polygon) for r in topology.regions if not r.polygon.is_empty}
+    regions = {r.id: r.polygon for r in topology.regions if not r.polygon.is_empty}
     parts = [g.buffer(_SEAM_M) for g in regions.values()]
     for d in topology.doorways:
         a, b = (regions.get(s) for s in d.connects)
@@ -348,20 +349,18 @@ def floor_of(topology: Topology) -> Any:
     return unary_union(parts)
 
 
-def _valid(geom: Any) -> Any:
-    """*geom*, repaired when invalid (a polygon read back from elsewhere may self-touch)."""
-    import shapely
-
-    return geom if geom.is_valid else shapely.make_valid(geom)
-
-
 def _repaired(topology: Topology) -> Topology:
-    """*topology* itself, or a copy whose invalid region polygons are repaired."""
-    if all(r.polygon.is_valid for r in topology.regions):
+    """*topology* itself, or a copy whose invalid region and object polygons are repaired (a
+    polygon read back from elsewhere may self-touch); the comparison then needs no checks."""
+    bad_r = [not r.polygon.is_valid for r in topology.regions]
+    bad_o = [not o.polygon.is_valid for o in topology.objects]
+    if not any(bad_r) and not any(bad_o):
         return topology
-    regions = [r if r.polygon.is_valid else replace(r, polygon=_valid(r.polygon))
-               for r in topology.regions]
-    return replace(topology, regions=regions)
+    regions = [replace(r, polygon=make_valid(r.polygon)) if bad else r
+               for r, bad in zip(topology.regions, bad_r, strict=True)]
+    objects = [replace(o, polygon=make_valid(o.polygon)) if bad else o
+               for o, bad in zip(topology.objects, bad_o, strict=True)]
+    return replace(topology, regions=regions, objects=objects)
 
 
 def _parts(geom: Any) -> list[Any]:
@@ -403,8 +402,8 @@ def still_crossed(floor: Any, line: Any, side_a: Any, side_b: Any) -> bool:
     """
     near = line.buffer(2.0 * CROSS_BEYOND_M)
     beyond = line.buffer(CROSS_BEYOND_M)
-    sa = _valid(side_a).intersection(near).difference(beyond)
-    sb = _valid(side_b).intersection(near).difference(beyond)
+    sa = side_a.intersection(near).difference(beyond)
+    sb = side_b.intersection(near).difference(beyond)
     for piece in _parts(floor.intersection(near)):
         if (piece.intersection(sa).area >= SHARED_FLOOR_M2
                 and piece.intersection(sb).area >= SHARED_FLOOR_M2):
@@ -425,7 +424,7 @@ def walked_share(obj: SpaceObject, floor: Any) -> float:
     >>> walked_share(table, box(-1, -1, 3, 2))       # people walk where it stood
     1.0
     """
-    inner = _valid(obj.polygon).buffer(-2.0 * _SEAM_M)
+    inner = obj.polygon.buffer(-2.0 * _SEAM_M)
     if inner.is_empty or inner.area <= 0.0:
         return 0.0
     return float(inner.intersection(floor).area / inner.area)
@@ -454,10 +453,9 @@ def through_same_passages(space: Any, lines: Sequence[Any], spaces: Sequence[Any
     """
     if not lines:
         return False
-    cut = _valid(space)
+    cut = space
     for line in lines:
         cut = cut.difference(_extended(line, PASSAGE_SLACK_M).buffer(_SEAM_M))
-    spaces = [_valid(s) for s in spaces]
     for piece in _parts(cut):
         held = sum(piece.intersection(s).area >= SHARED_FLOOR_M2 for s in spaces)
         if held >= 2:
@@ -600,36 +598,40 @@ def diff_epochs(
     # differently (segmentation jitter): its doorways stay explained, but no event is raised
     floor_p, floor_c = floor_of(prev), floor_of(curr)
 
-    def inner_lines(topo: Topology, ids: Sequence[str], within: Any) -> list[Any]:
-        s = set(ids)
-        return [d.line for d in topo.doorways
-                if d.connects[0] != d.connects[1] and set(d.connects) <= s
-                and d.line.intersects(within)]
+    pdoor = {d.id: d for d in prev.doorways}
+    cdoor = {d.id: d for d in curr.doorways}
+
+    def inner_lines(doors: Mapping[str, Doorway], ids: Iterable[str], within: Any) -> list[Any]:
+        """Lines of the doorways *ids* (inside a group) that cross *within*."""
+        return [doors[i].line for i in ids
+                if doors[i].connects[0] != doors[i].connects[1]
+                and doors[i].line.intersects(within)]
 
     merged_groups = [
         (ps, cs) for ps, cs in merged_groups
-        if not through_same_passages(creg[cs[0]].polygon,
-                                     inner_lines(prev, ps, creg[cs[0]].polygon),
-                                     [preg[p].polygon for p in ps])]
+        if not through_same_passages(
+            creg[cs[0]].polygon,
+            inner_lines(pdoor, inner_prev.get(tuple(ps), []), creg[cs[0]].polygon),
+            [preg[p].polygon for p in ps])]
     split_groups = [
         (ps, cs) for ps, cs in split_groups
-        if not through_same_passages(preg[ps[0]].polygon,
-                                     inner_lines(curr, cs, preg[ps[0]].polygon),
-                                     [creg[c].polygon for c in cs])]
+        if not through_same_passages(
+            preg[ps[0]].polygon,
+            inner_lines(cdoor, inner_curr.get(tuple(ps), []), preg[ps[0]].polygon),
+            [creg[c].polygon for c in cs])]
 
-    def entered(r: Region, topo: Topology, floor: Any) -> bool:
+    def entered(r: Region, topo: Topology, regions: Mapping[str, Region], floor: Any) -> bool:
         """Whether people crossed one of *r*'s doorways (of *topo*) on the other epoch's
         *floor*: then *r* was in use there too, only cut differently."""
-        reg = {x.id: x for x in topo.regions}
-        for d in topo.doorways:
-            if r.id in d.connects and d.connects[0] != d.connects[1]:
-                other = reg.get(d.connects[1] if d.connects[0] == r.id else d.connects[0])
-                if other is not None and still_crossed(floor, d.line, r.polygon, other.polygon):
-                    return True
+        for d in doors_of(topo, [r.id]):
+            other = regions.get(d.connects[1] if d.connects[0] == r.id else d.connects[0])
+            if (other is not None and other.id != r.id
+                    and still_crossed(floor, d.line, r.polygon, other.polygon)):
+                return True
         return False
 
-    lone_prev = sorted(p for p in vanished if not entered(preg[p], prev, floor_c))
-    lone_curr = sorted(c for c in appeared if not entered(creg[c], curr, floor_p))
+    lone_prev = sorted(p for p in vanished if not entered(preg[p], prev, preg, floor_c))
+    lone_curr = sorted(c for c in appeared if not entered(creg[c], curr, creg, floor_p))
 
     cand_p = [d for d in prev.doorways if d.id not in explained_prev]
     cand_c = [d for d in curr.doorways if d.id not in explained_curr]
