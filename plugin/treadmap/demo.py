@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import pyarrow as pa
 from PIL import Image
 from scipy import ndimage
 
@@ -162,6 +163,43 @@ def operator_points(building: DemoBuilding, topo: Any) -> dict[str, tuple[float,
     return {name: point for _, name, point in best.values()}
 
 
+def simulated_days(building: DemoBuilding, folder: Path, *, people: int, hours: float,
+                   days: int, seed: int, console: Any) -> list[Path]:
+    """The demo's simulated sightings, one Parquet file per UTC day in *folder*, as a
+    positioning system exports them (and so ingest holds one day at a time, not the month).
+
+    The files are reused when *folder* holds a run with the same parameters and simulator
+    version (``params.json``, written last); otherwise the folder is simulated afresh.
+    """
+    import json
+    import shutil
+
+    import pyarrow.compute as pc
+
+    from treadmap import simulate
+
+    params = {"people": people, "hours": hours, "days": days, "seed": seed,
+              "simulator_version": simulate.SIMULATOR_VERSION}
+    stamp = folder / "params.json"
+    if stamp.is_file() and json.loads(stamp.read_text(encoding="utf-8")) == params:
+        files = sorted(folder.glob("*.parquet"))
+        if files:
+            return files
+    if folder.exists():
+        shutil.rmtree(folder)  # the demo's own output of other parameters
+    console.print(f"simulating {people} people × {hours:g} h × {days} day(s) …")
+    table = simulate.simulate(building.furnished, truth=truth_png(building), people=people,
+                              hours=hours, days=days, seed=seed)
+    day = pc.cast(pc.floor_temporal(table["t"], unit="day"), "date32")
+    files = []
+    for d in sorted(set(day.to_pylist())):
+        path = folder / f"{d.isoformat()}.parquet"
+        simulate.write_sightings(table.filter(pc.equal(day, pa.scalar(d, pa.date32()))), path)
+        files.append(path)
+    stamp.write_text(json.dumps(params, sort_keys=True), encoding="utf-8")
+    return files
+
+
 def run_demo(
     settings: Settings,
     *,
@@ -174,9 +212,7 @@ def run_demo(
     console: Any,
 ) -> dict[str, Any]:
     """Simulate the demo building, ingest, refresh, publish, name rooms and ask a question."""
-    import pyarrow.parquet as pq
-
-    from treadmap import pipeline, simulate
+    from treadmap import pipeline
     from treadmap.ingest import ingest_paths
 
     building = demo_building()
@@ -184,19 +220,9 @@ def run_demo(
     save_png(building.plan.free, out / "demo.png")
     save_png(building.furnished.free, out / "demo_furnitures.png")
     save_png(truth_png(building), out / "demo_gt_segmentation.png")
-    sightings = out / "demo_sightings.parquet"
-    if not sightings.is_file():
-        console.print(f"simulating {people} people × {hours:g} h × {days} day(s) …")
-        table = simulate.simulate(
-            building.furnished,
-            truth=truth_png(building),
-            people=people,
-            hours=hours,
-            days=days,
-            seed=seed,
-        )
-        pq.write_table(table, sightings)
-    report = ingest_paths(settings, [sightings])
+    files = simulated_days(building, out / "demo_sightings", people=people, hours=hours,
+                           days=days, seed=seed, console=console)
+    report = ingest_paths(settings, files)
     console.print(f"ingested {report.accepted} sightings into {settings.state}")
     answer: dict[str, Any] = {}
     if graph:
@@ -212,6 +238,10 @@ def run_demo(
 
     topo = pipeline.load_topology(settings)
     write_geojson(topo, out / "demo.geojson")
+    for obj in topo.objects:
+        c = obj.polygon.centroid
+        console.print(f"object: {obj.kind} {obj.size_m[0]:.1f} m × {obj.size_m[1]:.1f} m "
+                      f"at ({c.x:.1f}, {c.y:.1f}) in {obj.region}")
     if graph:
         from treadmap import operators, world
 
@@ -232,6 +262,7 @@ def run_demo(
             client = world.connect(settings)
             try:
                 reach = client.can_reach(asked[0], asked[1])
+                walk = client.route(asked[0], asked[1])
             finally:
                 client.close()
             answer = reach.to_json()
@@ -243,6 +274,9 @@ def run_demo(
                 f"can I get to {asked[1]} from {asked[0]}? "
                 + (f"yes: {route}" if reach.reachable else "no")
             )
+            if walk.reachable and walk.length_m is not None:
+                console.print(f"backbone route: {walk.length_m:.1f} m over "
+                              f"{len(walk.waypoints)} waypoints")
     console.print(
         f"results: state {settings.state} (epochs in treadmap.duckdb), files in {out} "
         "(demo.geojson, plans, sightings); `treadmap neo4j stop` stops the graph server"

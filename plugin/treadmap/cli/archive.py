@@ -166,9 +166,9 @@ def refresh(
 def demo(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="Directory for the demo's files.")] = Path("demo-out"),
-    people: Annotated[int, typer.Option(help="Simulated people.")] = 12,
+    people: Annotated[int, typer.Option(help="Simulated people.")] = 20,
     hours: Annotated[float, typer.Option(help="Hours per simulated day.")] = 8.0,
-    days: Annotated[int, typer.Option(help="Simulated days.")] = 3,
+    days: Annotated[int, typer.Option(help="Simulated days.")] = 20,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 7,
     no_graph: Annotated[bool, typer.Option("--no-graph", help="Skip Neo4j.")] = False,
 ) -> None:

@@ -61,8 +61,9 @@ DEFAULT_START = dt.datetime(2026, 1, 5, 8, 0, tzinfo=dt.UTC)
 DEFAULT_SENSOR = SensorModel()
 DEFAULT_ROUTINE = Routine()
 #: Version of the simulator's behaviour, recorded in the sidecar (4: places stay when the plan
-#: is edited elsewhere, each kind of place picked independently).
-SIMULATOR_VERSION = "4"
+#: is edited elsewhere, each kind of place picked independently; 5: meeting seats beside the
+#: meeting room's furniture, each meeting drawing its own chairs).
+SIMULATOR_VERSION = "5"
 
 SCHEMA = pa.schema(
     [

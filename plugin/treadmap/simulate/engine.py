@@ -61,6 +61,7 @@ class Routine:
     meeting_size_min: int = 2
     meeting_size_max: int = 6
     meeting_lead_s: float = 90.0
+    seat_reach_m: float = 0.7
     desk_area_m2: float = 8.0
     max_walk_s: float = 600.0
     route_inset_m: float = 0.08
@@ -145,7 +146,9 @@ def build_layout(
 
     Desks are walkable points 0.4–0.9 m from an obstacle (beside furniture or a wall) in the
     rooms other than the hub (corridor), about one per ``desk_area_m2``; meeting places are the
-    largest rooms. Every place lies at least ``place_margin_m`` inside the walkable area.
+    largest rooms, and their seats lie within ``seat_reach_m`` of the furniture in them (the
+    table people meet at) where the ground truth tells furniture from walls. Every place lies
+    at least ``place_margin_m`` inside the walkable area.
     """
     from scipy import ndimage as ndi
 
@@ -221,9 +224,18 @@ def build_layout(
         spots = _spread_points(rr, cc, 3, 1.0 / res, visit_order)
         visit_points[room] = [add(room, rc) for rc in spots]
     meeting_seats: dict[int, list[int]] = {}
+    # people meet at the room's table: seats are taken beside furniture (an obstacle inside a
+    # room of the ground truth) first, then anywhere in the room
+    furniture = (rooms.labels > 0) & ~plan_free
+    furniture_dist = (ndi.distance_transform_edt(~furniture) * res if furniture.any()
+                      else np.full(plan_free.shape, np.inf))
+    n_seats = routine.meeting_size_max + 2
     for room in meeting_rooms:
         rr, cc = pix[room]
-        seats = _spread_points(rr, cc, routine.meeting_size_max + 2, 0.8 / res, seat_order)
+        near = furniture_dist[rr, cc] <= routine.seat_reach_m
+        seats = _spread_points(rr[near], cc[near], n_seats, 0.8 / res, seat_order)
+        if len(seats) < n_seats:
+            seats += _spread_points(rr, cc, n_seats - len(seats), 0.8 / res, seat_order, seats)
         meeting_seats[room] = [add(room, rc) for rc in seats]
     rr, cc = pix[hub]
     entrance = add(hub, _spread_points(rr, cc, 1, 0.0, entrance_order)[0])
