@@ -78,7 +78,8 @@ def test_demo_finds_rooms_doorways_and_the_meeting_table(demo_run) -> None:
 
 
 def test_demo_topology_routes_from_office_to_kitchen(demo_run) -> None:
-    """A backbone route (paper §5) between two rooms of the stored epoch, via the corridor."""
+    """Routes (paper §5) between two rooms of the stored epoch: through the doorways via the
+    corridor, and along the backbone."""
     import networkx as nx
 
     state, _, _ = demo_run
@@ -100,3 +101,15 @@ def test_demo_topology_routes_from_office_to_kitchen(demo_run) -> None:
     assert len(path) >= 3
     assert all(by_id[r].polygon.intersection(hall).area > 0.5 * by_id[r].polygon.area
                for r in path[1:-1])
+    # and the backbone (Fig. 10) leads from one room to the other, through the doorways even
+    # where the skeleton stops short of one (a door in a dead spot)
+    backbone = nx.Graph()
+    for w in topo.waypoints:
+        backbone.add_node(w.id, xy=(w.x, w.y), region=w.region)
+    for p in topo.paths:
+        backbone.add_edge(p.source, p.target, length=p.length_m)
+    start = [w for w, d in backbone.nodes(data=True) if d["region"] == path[0]]
+    goal = [w for w, d in backbone.nodes(data=True) if d["region"] == path[-1]]
+    length = nx.shortest_path_length(backbone, start[0], goal[0], weight="length")
+    (x0, y0), (x1, y1) = backbone.nodes[start[0]]["xy"], backbone.nodes[goal[0]]["xy"]
+    assert length >= ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5

@@ -323,6 +323,58 @@ def _xy(space: Space, pix: tuple[int, int] | tuple[float, float]) -> tuple[float
     return float(x), float(y)
 
 
+def doorway_crossings(waypoints: list[Waypoint], paths: list[BackbonePath],
+                      doorways: list[Doorway]) -> list[BackbonePath]:
+    """Backbone edges through the doorways the skeleton does not cross (paper §5).
+
+    A doorway in a positioning dead spot joins two regions across floor nobody was seen on, so
+    the skeleton of linked space — and the backbone pruned from it — stops short of it on both
+    sides, and no route would pass a door people use every day. For each such doorway (in id
+    order) whose two regions' waypoints lie in different parts of the backbone, the waypoints
+    of each region nearest the doorway's midpoint are joined through it: a path of two straight
+    legs, its clearance the doorway's.
+
+    Examples
+    --------
+    >>> from shapely.geometry import LineString
+    >>> from treadmap.model import BackbonePath, Doorway, Waypoint
+    >>> wps = [Waypoint("W1", 0.0, 0.0, 0.5, "A"), Waypoint("W2", 3.0, 0.0, 0.5, "A"),
+    ...        Waypoint("W3", 7.0, 0.0, 0.5, "B")]
+    >>> paths = [BackbonePath("W1", "W2", 3.0, 0.5)]
+    >>> door = Doorway("D1", LineString([(5, -0.5), (5, 0.5)]), 1.0, 0.5, ("A", "B"))
+    >>> [(p.source, p.target, p.length_m) for p in doorway_crossings(wps, paths, [door])]
+    [('W2', 'W3', 4.0)]
+    >>> doorway_crossings(wps, paths + [BackbonePath("W2", "W3", 4.0, 0.3)], [door])
+    []
+    """
+    parts = nx.utils.UnionFind(w.id for w in waypoints)
+    for path in paths:
+        parts.union(path.source, path.target)
+    by_region: dict[str, list[Waypoint]] = {}
+    for w in waypoints:
+        if w.region is not None:
+            by_region.setdefault(w.region, []).append(w)
+    out: list[BackbonePath] = []
+    for d in sorted(doorways, key=lambda d: d.id):
+        mx, my = d.midpoint
+        ends = []
+        for region in d.connects:
+            near = by_region.get(region)
+            if not near:
+                break
+            ends.append(min(near, key=lambda w: (np.hypot(w.x - mx, w.y - my), w.id)))
+        if len(ends) != 2 or parts[ends[0].id] == parts[ends[1].id]:
+            continue
+        a, b = ends
+        out.append(BackbonePath(
+            source=a.id, target=b.id,
+            length_m=float(np.hypot(a.x - mx, a.y - my) + np.hypot(b.x - mx, b.y - my)),
+            min_clearance_m=float(d.clearance_m),
+            coords=[(a.x, a.y), (mx, my), (b.x, b.y)]))
+        parts.union(a.id, b.id)
+    return out
+
+
 def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
     """Assemble the shared :class:`~treadmap.model.Topology` (regions, doorways, objects, paths)."""
     space = res.space
@@ -403,6 +455,8 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         coords = [(float(a), float(b)) for a, b in zip(xs, ys, strict=True)]
         paths.append(BackbonePath(source=wid[u], target=wid[v], length_m=float(d["length"]),
                                   min_clearance_m=float(d["min_clearance"]), coords=coords))
+    # rooms joined across a dead spot have no skeleton between them: route through the door
+    paths += doorway_crossings(waypoints, paths, doorways)
     meta: dict[str, Any] = {
         "mode": mode,
         "resolution_m": space.res,
