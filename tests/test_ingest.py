@@ -250,3 +250,48 @@ def test_wrong_unit_file_is_refused_and_scale_fixes_it(tmp_path: Path) -> None:
     rep2 = ingest_paths(s2, [f])
     assert rep2.accepted == 20
     assert pq.read_table(day_file(s2.state, "2026-01-05"))["x"][1].as_py() == pytest.approx(1.2)
+
+
+def test_large_parquet_is_ingested_in_batches_like_a_whole_file(tmp_path: Path) -> None:
+    """A Parquet file above ``[ingest] batch_rows`` is read a batch at a time (bounded memory)
+    and archives and quarantines exactly what the whole file does: file row numbers kept, a
+    repeat of an earlier batch's sighting refused as a duplicate, bad rows in any batch."""
+    t0 = 1767603600  # 2026-01-05T09:00:00Z
+    rows = []
+    for k in range(40):
+        rows.append(("alice", t0 + k, 1.0 + 0.1 * k, 1.0))
+        rows.append(("bob", t0 + 86400 + k, 2.0, 2.0 + 0.05 * k))  # the next day
+    rows.insert(25, ("alice", t0 + 3, 1.3, 1.0))  # repeats row 7, in the next batch of 10
+    rows.insert(33, ("bob", t0 + 86400 + 5, float("nan"), 2.0))
+    rows.insert(47, ("alice", t0 + 20.5, 90.0, 1.0))  # 90 m out in 0.5 s: a speed outlier
+    table = pa.table({"person": [r[0] for r in rows], "t": [float(r[1]) for r in rows],
+                      "x": [r[2] for r in rows], "y": [r[3] for r in rows]})
+    path = tmp_path / "month.parquet"
+    pq.write_table(table, path)
+
+    whole = load_settings(None, env={}, state=tmp_path / "whole")
+    batched = load_settings(None, env={"TREADMAP_INGEST_BATCH_ROWS": "10"},
+                            state=tmp_path / "batched")
+    assert batched.ingest.batch_rows == 10
+    a = ingest_paths(whole, [path])
+    (tmp_path / "batched").mkdir()
+    (tmp_path / "batched" / "pseudonym.key").write_bytes(
+        (tmp_path / "whole" / "pseudonym.key").read_bytes())
+    b = ingest_paths(batched, [path])
+    assert (b.rows_read, b.accepted, b.days) == (a.rows_read, a.accepted, a.days)
+    assert a.accepted == 80 and b.failed_files == {}
+    assert dict(b.reasons) == dict(a.reasons) == {"duplicate": 1, "non_finite": 1,
+                                                 "speed_outlier": 1}
+    for day in a.days:
+        assert pq.read_table(day_file(batched.state, day)).equals(
+            pq.read_table(day_file(whole.state, day)))
+
+    def refused(state: Path) -> list[tuple[int, str]]:
+        q = quarantine_table(state)
+        return sorted(zip(q["row"].to_pylist(), q["reason"].to_pylist(), strict=True))
+
+    assert refused(batched.state) == refused(whole.state) == [
+        (26, "duplicate"), (34, "non_finite"), (48, "speed_outlier")]
+    # the manifest records the file once: ingesting it again adds nothing
+    again = ingest_paths(batched, [path])
+    assert again.skipped_files == [str(path)] and again.accepted == 0

@@ -63,6 +63,9 @@ class IngestSettings:
     max_future_s: float = 300.0
     #: Multiply x, y, z by this to get metres (e.g. 0.001 for a millimetre feed).
     scale: float = 1.0
+    #: A Parquet file with more rows is ingested this many rows at a time, so that memory
+    #: stays bounded (about 0.5 kB per row in flight) however large the export.
+    batch_rows: int = 2_000_000
 
 
 @dataclass

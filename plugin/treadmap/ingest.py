@@ -232,10 +232,11 @@ def _as_text(col: pa.ChunkedArray) -> pa.ChunkedArray:
     return pc.cast(col, pa.string())
 
 
-def _raw_from_table(table: pa.Table, columns: IngestSettings, path: Path) -> pa.Table:
+def _raw_from_table(table: pa.Table, columns: IngestSettings, path: Path, *,
+                    first_row: int = 1) -> pa.Table:
     mapping = _column_map(table.column_names, columns, path)
     n = table.num_rows
-    out = {"row": pa.array(np.arange(1, n + 1, dtype=np.int64))}
+    out = {"row": pa.array(np.arange(first_row, first_row + n, dtype=np.int64))}
     for f in _FIELDS:
         out[f] = _as_text(table[mapping[f]]) if f in mapping else pa.nulls(n, pa.string())
     return pa.table(out)
@@ -406,6 +407,11 @@ def read_sightings(
         malformed: list[dict[str, object]] = []
     else:
         raw, malformed = _read_raw(p, columns, fmt)
+    return _judge(p, raw, malformed)
+
+
+def _judge(p: Path, raw: pa.Table, malformed: list[dict[str, object]]) -> ReadResult:
+    """Validate the raw text rows of *p* and find duplicates (:func:`read_sightings`)."""
     con = _connect()
     good, quarantine = _validate(con, raw)
     con.register("valid_rows", good)
@@ -777,6 +783,54 @@ def ingest_table(
     return accepted, days, Counter(str(q["reason"]) for q in quarantine)
 
 
+def _parquet_rows(path: Path) -> int:
+    """Rows of a Parquet file from its footer (0 when unreadable: the whole-file reader then
+    names the error)."""
+    try:
+        return int(pq.ParquetFile(path).metadata.num_rows)
+    except (OSError, pa.ArrowException):
+        return 0
+
+
+def _ingest_parquet_batches(settings: Settings, path: Path, key: bytes, report: IngestReport,
+                            touched: set[str]) -> tuple[int, int]:
+    """Ingest a large Parquet file ``settings.ingest.batch_rows`` rows at a time.
+
+    Each batch goes through the same checks as a whole file, keeping the file's row numbers;
+    a sighting repeating one of an earlier batch is refused as already archived, so the first
+    is kept as in a whole file. Speed and spike checks see one batch of a track at a time.
+    Returns (rows read, rows archived); a batch that cannot be read raises
+    :class:`InputError` naming the rows archived before it.
+    """
+    columns = settings.ingest
+    rows_read = accepted = 0
+    try:
+        pf = pq.ParquetFile(path)
+        _column_map(pf.schema_arrow.names, columns, path)
+        batches = pf.iter_batches(batch_size=columns.batch_rows)
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                break
+            raw = _raw_from_table(pa.Table.from_batches([batch]), columns, path,
+                                  first_row=rows_read + 1)
+            result = _judge(path, raw, [])
+            n, days, reasons = ingest_table(settings, result, key=key)
+            rows_read += result.rows_read
+            accepted += n
+            report.rows_read += result.rows_read
+            report.accepted += n
+            report.reasons.update(reasons)
+            touched.update(days)
+    except (OSError, pa.ArrowException) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        done = f"; rows 1-{rows_read} are archived" if rows_read else ""
+        raise InputError(f"{path}: unreadable parquet file after row {rows_read}: "
+                         f"{first}{done}") from None
+    return rows_read, accepted
+
+
 def ingest_paths(
     settings: Settings,
     paths: Sequence[Path],
@@ -811,7 +865,12 @@ def ingest_paths(
             if digest is not None and digest in done:
                 report.skipped_files.append(str(p))
                 continue
-            if dataset is not None:
+            big = (dataset is None and (fmt or detect_format(p)) == "parquet"
+                   and _parquet_rows(p) > settings.ingest.batch_rows)
+            if big:
+                rows_read, accepted = _ingest_parquet_batches(settings, p, key, report,
+                                                              touched)
+            elif dataset is not None:
                 from treadmap import datasets
 
                 contract = datasets.load(dataset, p)
@@ -821,18 +880,20 @@ def ingest_paths(
         except InputError as exc:
             report.failed_files[str(p)] = str(exc)
             continue
-        accepted, days, reasons = ingest_table(settings, result, key=key)
-        report.rows_read += result.rows_read
-        report.accepted += accepted
-        report.reasons.update(reasons)
-        touched.update(days)
+        if not big:
+            accepted, days, reasons = ingest_table(settings, result, key=key)
+            rows_read = result.rows_read
+            report.rows_read += rows_read
+            report.accepted += accepted
+            report.reasons.update(reasons)
+            touched.update(days)
         if digest is not None:
             _append_manifest(
                 state,
                 {
                     "file": str(p),
                     "sha256": digest,
-                    "rows": result.rows_read,
+                    "rows": rows_read,
                     "accepted": accepted,
                     "at": dt.datetime.now(dt.UTC).isoformat(),
                 },
