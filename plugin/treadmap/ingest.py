@@ -232,6 +232,12 @@ def _as_text(col: pa.ChunkedArray) -> pa.ChunkedArray:
     return pc.cast(col, pa.string())
 
 
+def _first_line(exc: BaseException) -> str:
+    """The first line of *exc*'s message, or its type's name when it has none."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def _raw_from_table(table: pa.Table, columns: IngestSettings, path: Path, *,
                     first_row: int = 1) -> pa.Table:
     mapping = _column_map(table.column_names, columns, path)
@@ -342,8 +348,7 @@ def _read_raw(
     except InputError:
         raise
     except (OSError, pa.ArrowException, UnicodeDecodeError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{path}: unreadable {kind} file: {first}") from None
+        raise InputError(f"{path}: unreadable {kind} file: {_first_line(exc)}") from None
     raise InputError(f"{path}: unknown input format {kind!r}")
 
 
@@ -792,43 +797,52 @@ def _parquet_rows(path: Path) -> int:
         return 0
 
 
+def _archive_result(settings: Settings, result: ReadResult, key: bytes, report: IngestReport,
+                   touched: set[str]) -> int:
+    """Archive *result* (:func:`ingest_table`) and count it in *report* and the days
+    *touched*; returns the rows archived."""
+    accepted, days, reasons = ingest_table(settings, result, key=key)
+    report.rows_read += result.rows_read
+    report.accepted += accepted
+    report.reasons.update(reasons)
+    touched.update(days)
+    return accepted
+
+
 def _ingest_parquet_batches(settings: Settings, path: Path, key: bytes, report: IngestReport,
-                            touched: set[str]) -> tuple[int, int]:
+                            touched: set[str]) -> tuple[int, int, str | None]:
     """Ingest a large Parquet file ``settings.ingest.batch_rows`` rows at a time.
 
     Each batch goes through the same checks as a whole file, keeping the file's row numbers;
     a sighting repeating one of an earlier batch is refused as already archived, so the first
     is kept as in a whole file. Speed and spike checks see one batch of a track at a time.
-    Returns (rows read, rows archived); a batch that cannot be read raises
-    :class:`InputError` naming the rows archived before it.
+    Returns (rows read, rows archived, error): *error* is a one-line message when the file or
+    one of its batches cannot be read (the rows of the batches before stay archived).
     """
     columns = settings.ingest
-    rows_read = accepted = 0
     try:
         pf = pq.ParquetFile(path)
         _column_map(pf.schema_arrow.names, columns, path)
-        batches = pf.iter_batches(batch_size=columns.batch_rows)
-        while True:
-            try:
-                batch = next(batches)
-            except StopIteration:
-                break
-            raw = _raw_from_table(pa.Table.from_batches([batch]), columns, path,
-                                  first_row=rows_read + 1)
-            result = _judge(path, raw, [])
-            n, days, reasons = ingest_table(settings, result, key=key)
-            rows_read += result.rows_read
-            accepted += n
-            report.rows_read += result.rows_read
-            report.accepted += n
-            report.reasons.update(reasons)
-            touched.update(days)
+    except InputError as exc:
+        return 0, 0, str(exc)
     except (OSError, pa.ArrowException) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        done = f"; rows 1-{rows_read} are archived" if rows_read else ""
-        raise InputError(f"{path}: unreadable parquet file after row {rows_read}: "
-                         f"{first}{done}") from None
-    return rows_read, accepted
+        return 0, 0, f"{path}: unreadable parquet file: {_first_line(exc)}"
+    batches = pf.iter_batches(batch_size=columns.batch_rows)
+    rows_read = accepted = 0
+    while True:
+        try:
+            batch = next(batches, None)
+        except (OSError, pa.ArrowException) as exc:
+            done = f"; rows 1-{rows_read} are archived" if rows_read else ""
+            return rows_read, accepted, (f"{path}: unreadable parquet file after row "
+                                         f"{rows_read}: {_first_line(exc)}{done}")
+        if batch is None:
+            return rows_read, accepted, None
+        raw = _raw_from_table(pa.Table.from_batches([batch]), columns, path,
+                              first_row=rows_read + 1)
+        result = _judge(path, raw, [])
+        accepted += _archive_result(settings, result, key, report, touched)
+        rows_read += result.rows_read
 
 
 def ingest_paths(
@@ -865,28 +879,27 @@ def ingest_paths(
             if digest is not None and digest in done:
                 report.skipped_files.append(str(p))
                 continue
-            big = (dataset is None and (fmt or detect_format(p)) == "parquet"
-                   and _parquet_rows(p) > settings.ingest.batch_rows)
-            if big:
-                rows_read, accepted = _ingest_parquet_batches(settings, p, key, report,
-                                                              touched)
-            elif dataset is not None:
+            result: ReadResult | None = None
+            if dataset is not None:
                 from treadmap import datasets
 
-                contract = datasets.load(dataset, p)
-                result = read_sightings(p, table=contract)
-            else:
+                result = read_sightings(p, table=datasets.load(dataset, p))
+            elif ((fmt or detect_format(p)) != "parquet"
+                  or _parquet_rows(p) <= settings.ingest.batch_rows):
                 result = read_sightings(p, columns=settings.ingest, fmt=fmt)
+            # else a large Parquet file: read batch by batch below, each archived before the next
         except InputError as exc:
             report.failed_files[str(p)] = str(exc)
             continue
-        if not big:
-            accepted, days, reasons = ingest_table(settings, result, key=key)
+        if result is None:
+            rows_read, accepted, error = _ingest_parquet_batches(settings, p, key, report,
+                                                                 touched)
+            if error is not None:
+                report.failed_files[str(p)] = error
+                continue
+        else:
             rows_read = result.rows_read
-            report.rows_read += rows_read
-            report.accepted += accepted
-            report.reasons.update(reasons)
-            touched.update(days)
+            accepted = _archive_result(settings, result, key, report, touched)
         if digest is not None:
             _append_manifest(
                 state,
