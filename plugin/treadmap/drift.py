@@ -53,7 +53,9 @@ from typing import Any, Literal
 import networkx as nx
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from shapely import make_valid
+from shapely import make_valid, shortest_line
+from shapely.geometry import LineString
+from shapely.ops import unary_union
 from shapely.strtree import STRtree
 
 from treadmap.model import Doorway, Region, SpaceObject, Topology
@@ -332,9 +334,6 @@ def floor_of(topology: Topology) -> Any:
     (:func:`~treadmap.topology.movement.gap_doors`); its bridge, the shortest gap between the two
     regions near the doorway as wide as the doorway, is floor people crossed all the same.
     """
-    from shapely import shortest_line
-    from shapely.ops import unary_union
-
     regions = {r.id: r.polygon for r in topology.regions if not r.polygon.is_empty}
     parts = [g.buffer(_SEAM_M) for g in regions.values()]
     for d in topology.doorways:
@@ -369,8 +368,6 @@ def _parts(geom: Any) -> list[Any]:
 
 def _extended(line: Any, by: float) -> Any:
     """*line*'s chord from its first to its last point, lengthened by *by* at both ends."""
-    from shapely.geometry import LineString
-
     (x0, y0), (x1, y1) = line.coords[0], line.coords[-1]
     n = math.hypot(x1 - x0, y1 - y0)
     if n <= 0.0:
@@ -601,24 +598,19 @@ def diff_epochs(
     pdoor = {d.id: d for d in prev.doorways}
     cdoor = {d.id: d for d in curr.doorways}
 
-    def inner_lines(doors: Mapping[str, Doorway], ids: Iterable[str], within: Any) -> list[Any]:
-        """Lines of the doorways *ids* (inside a group) that cross *within*."""
-        return [doors[i].line for i in ids
-                if doors[i].connects[0] != doors[i].connects[1]
-                and doors[i].line.intersects(within)]
+    def cut_differently(whole: Region, doors: Mapping[str, Doorway], ids: Iterable[str],
+                        parts: Iterable[Region]) -> bool:
+        """Whether *whole* joins *parts* only through the doorways *ids* (those inside the
+        group that cross it, :func:`through_same_passages`)."""
+        lines = [doors[i].line for i in ids
+                 if doors[i].connects[0] != doors[i].connects[1]
+                 and doors[i].line.intersects(whole.polygon)]
+        return through_same_passages(whole.polygon, lines, [r.polygon for r in parts])
 
-    merged_groups = [
-        (ps, cs) for ps, cs in merged_groups
-        if not through_same_passages(
-            creg[cs[0]].polygon,
-            inner_lines(pdoor, inner_prev.get(tuple(ps), []), creg[cs[0]].polygon),
-            [preg[p].polygon for p in ps])]
-    split_groups = [
-        (ps, cs) for ps, cs in split_groups
-        if not through_same_passages(
-            preg[ps[0]].polygon,
-            inner_lines(cdoor, inner_curr.get(tuple(ps), []), preg[ps[0]].polygon),
-            [creg[c].polygon for c in cs])]
+    merged_groups = [(ps, cs) for ps, cs in merged_groups if not cut_differently(
+        creg[cs[0]], pdoor, inner_prev.get(tuple(ps), []), [preg[p] for p in ps])]
+    split_groups = [(ps, cs) for ps, cs in split_groups if not cut_differently(
+        preg[ps[0]], cdoor, inner_curr.get(tuple(ps), []), [creg[c] for c in cs])]
 
     def entered(r: Region, topo: Topology, regions: Mapping[str, Region], floor: Any) -> bool:
         """Whether people crossed one of *r*'s doorways (of *topo*) on the other epoch's
