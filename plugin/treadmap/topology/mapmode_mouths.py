@@ -31,7 +31,7 @@ from treadmap.topology.critical import CriticalPoint
 from treadmap.topology.mapmode_walls import repartition
 from treadmap.topology.pipeline import CORRIDOR_ELONGATION
 from treadmap.topology.regions import Partition
-from treadmap.topology.space import FOUR
+from treadmap.topology.space import FOUR, within
 
 #: Narrowest corridor looked for (metres).
 MIN_CORRIDOR_M = 0.6
@@ -65,7 +65,7 @@ def body_of(region: npt.NDArray[np.bool_], clearance_px: npt.NDArray[np.float64]
     centres = region & (clearance_px >= tau)
     if not centres.any():
         return centres
-    return region & (ndi.distance_transform_edt(~centres) <= tau)
+    return region & within(centres, tau)
 
 
 def corridor_mouths(clearance: npt.NDArray[np.float64], part: Partition, res: float, *,

@@ -785,7 +785,11 @@ def pair_doors(
         # the cut-off side must not touch the edge of that neighbourhood
         near = nx.multi_source_dijkstra_path_length(simple, set(e1), cutoff=reach,
                                                     weight="length")
-        local = simple.subgraph(near).copy()
+        # connectivity only: a graph without the edge data copies much faster
+        view = simple.subgraph(near)
+        local = nx.Graph()
+        local.add_nodes_from(view)
+        local.add_edges_from(view.edges())
         edge_of_local = {n for n in local if simple.degree(n) > local.degree(n)}
         local.remove_edge(*e1)
         for u, v in nx.bridges(local):
@@ -794,7 +798,7 @@ def pair_doors(
                 continue
             local.remove_edge(*e2)
             comp = nx.node_connected_component(local, e1[0])
-            local.add_edge(*e2, **simple.edges[e2])
+            local.add_edge(*e2)
             other = set(local.nodes) - comp
             if comp & edge_of_local and other & edge_of_local:
                 continue  # both sides reach beyond the neighbourhood: not a cut of the building

@@ -100,6 +100,55 @@ def closed_over(mask: BoolArray, radius: int) -> BoolArray:
     return np.asarray(closed[r + 1:-r - 1, r + 1:-r - 1] | mask, dtype=bool)
 
 
+def within(mask: BoolArray, radius: float) -> BoolArray:
+    """Pixels within Euclidean distance *radius* of a pixel of *mask*: exactly
+    ``distance_transform_edt(~mask) <= radius`` (the same float test of the same integer
+    offsets) for a non-empty *mask*, and all False for an empty one.
+
+    A union of row-shifted horizontal dilations — one per row offset of the disc, each a
+    running maximum of the disc's half-width there — costs a few passes over the raster at
+    the radii of rooms and corridors, where the distance transform costs several times more.
+
+    Examples
+    --------
+    >>> m = np.zeros((7, 7), dtype=bool)
+    >>> m[3, 3] = True
+    >>> within(m, 2.0).astype(int)[1:6, 1:6]
+    array([[0, 0, 1, 0, 0],
+           [0, 1, 1, 1, 0],
+           [1, 1, 1, 1, 1],
+           [0, 1, 1, 1, 0],
+           [0, 0, 1, 0, 0]])
+    """
+    ny, _ = mask.shape
+    out = np.zeros(mask.shape, dtype=bool)
+    if radius < 0:
+        return out
+    m8 = np.ascontiguousarray(mask).view(np.uint8)
+    rows: dict[int, BoolArray] = {}
+    reach = int(np.floor(radius))
+    for dy in range(-reach, reach + 1):
+        # the widest offset along the row with sqrt(dy² + dx²) <= radius, as the EDT tests it
+        dx = int(np.floor(np.sqrt(max(radius * radius - dy * dy, 0.0))))
+        while dx >= 0 and np.sqrt(np.float64(dy * dy + dx * dx)) > radius:
+            dx -= 1
+        while np.sqrt(np.float64(dy * dy + (dx + 1) ** 2)) <= radius:
+            dx += 1
+        if dx < 0:
+            continue
+        h = rows.get(dx)
+        if h is None:
+            h = ndi.maximum_filter1d(m8, size=2 * dx + 1, axis=1, mode="constant",
+                                     cval=0).view(bool)
+            rows[dx] = h
+        # pixel (j, i) is reached from a mask pixel on row j + dy
+        if dy >= 0:
+            out[:ny - dy] |= h[dy:]
+        else:
+            out[-dy:] |= h[:ny + dy]
+    return out
+
+
 def box_extent(box: tuple[slice, ...] | None, res: float) -> float:
     """Bounding-box diagonal (metres) of a :func:`scipy.ndimage.find_objects` box (0 for
     None, a label with no pixel)."""
