@@ -160,13 +160,12 @@ class UnionFind:
 
 def decide(
     space: Space, skel: Skeleton, labels: npt.NDArray[np.int32], cuts: list[Cut], *,
-    door_ratio: float, min_room_area: float, keep: frozenset[int] = frozenset(),
+    door_ratio: float, min_room_area: float,
 ) -> Partition:
     """Decide which cuts are doorways and merge the regions the others join.
 
     Pure: works on region statistics only (area, largest clearance) and cut clearance and
-    width. See the module docstring for the rules. Candidate regions in *keep* do not join a
-    neighbour for being smaller than *min_room_area* (a room found by its seat, movement mode).
+    width. See the module docstring for the rules.
     """
     n = int(labels.max()) + 1
     px_area = space.res * space.res
@@ -212,7 +211,7 @@ def decide(
         changed = False
         roots = sorted({uf.find(k) for k in range(1, n)}, key=lambda r: (r_area[r], r))
         for r in roots:
-            if r_area[r] >= min_room_area or r in keep:
+            if r_area[r] >= min_room_area:
                 continue
             best: Cut | None = None
             for c in cuts:
