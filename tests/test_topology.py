@@ -629,6 +629,57 @@ def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows(
     assert 5.6 < x < 7.3 and 2.6 < y < 3.7, door.midpoint
 
 
+def _room_entered_by_two_lanes() -> Space:
+    """A corridor lane (19.5 m) and, off it, a room walked in a grid of lanes (7.5 m × 4.5 m)
+    entered by two lanes 0.45 m apart through one door: a loop of the lanes, no bridge."""
+    free = np.zeros((50, 140), dtype=bool)
+    free[5:7, 5:135] = True
+    free[7:16, 66:68] = free[7:16, 71:73] = True
+    for k in range(16, 46, 5):
+        free[k:k + 2, 45:95] = True
+    free[16:46, 45:47] = free[16:46, 93:95] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_a_room_entered_by_lanes_looping_through_its_door_is_cut_off_at_the_door() -> None:
+    from treadmap.topology.movement import bridge_doors
+    from treadmap.topology.pipeline import analyse
+
+    space = _room_entered_by_two_lanes()
+    skel = skeleton_of(space)
+    assert bridge_doors(skeleton_graph(skel, space.res), skel, space, max_width=1.5) == []
+    topo = analyse(space, mode="movement").topology
+    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    assert len(topo.doorways) == 1
+    # the door: on the entry lanes (x 9.9–11 m), between the corridor and the room
+    x, y = topo.doorways[0].midpoint
+    assert 9.8 < x < 11.1 and 1.0 < y < 2.4, topo.doorways[0].midpoint
+
+
+def _office_lane(seat: bool) -> Space:
+    """A corridor lane (16.5 m) and a lane 1.8 m long off it into an office; with *seat*,
+    hours of sightings at its end, where someone sits at a desk."""
+    free = np.zeros((30, 120), dtype=bool)
+    free[5:7, 5:115] = True
+    free[7:19, 60:62] = True
+    dwell = free.astype(np.float64)
+    if seat:
+        dwell[17:19, 60:62] = 5000.0
+    return Space(free=free, res=0.15, dwell=dwell)
+
+
+def test_a_small_office_walked_only_to_its_seat_is_a_room_of_its_own() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # a lane this short spans no room (2 m): a stub of the corridor, unless someone sits there
+    assert len(analyse(_office_lane(seat=False), mode="movement").topology.regions) == 1
+    topo = analyse(_office_lane(seat=True), mode="movement").topology
+    assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
+    office = min(topo.regions, key=lambda r: r.area_m2)
+    assert office.polygon.bounds[1] > 1.1  # beyond the corridor lane (y ≤ 1.05 m)
+    assert len(topo.doorways) == 1 and office.id in topo.doorways[0].connects
+
+
 def _draw_lane(free: np.ndarray, start: tuple[int, int], end: tuple[int, int], *,
                beside: int = -1, spur_at: int | None = None) -> None:
     """Draw a straight lane 2 px wide (the second pixel *beside* it in x) from *start* to

@@ -26,7 +26,9 @@ class CriticalPoint:
 
     ``p``, ``q1``, ``q2`` are pixels ``(j, i)``: the skeleton point and its two nearest obstacle
     points on opposite sides. ``clearance`` is in metres, ``width`` is ``|q1 q2|`` in metres
-    (the opening the line spans), ``edge`` the skeleton-graph edge it lies on.
+    (the opening the line spans), ``edge`` the skeleton-graph edge it lies on. ``seated``
+    marks the doorway of a room found by the seat in it (movement mode,
+    :func:`treadmap.topology.movement.bridge_doors`): its region stays however small.
     """
 
     p: tuple[int, int]
@@ -36,6 +38,7 @@ class CriticalPoint:
     width: float
     prominence: float
     edge: tuple[int, int, int]
+    seated: bool = False
 
 
 def _second_obstacle(free: BoolArray, p: tuple[int, int], q1: tuple[int, int],

@@ -39,6 +39,14 @@ room's end. A room walked solid (busy, or small) has
 a short skeleton but a large clearance; its size counts the space its lanes span, widened by
 their clearance.
 
+A room walked in a single short lane — a small office entered to sit at its desk — spans
+less than ``min_extent`` and passes none of these tests. But people sit for hours where they
+pass in a second, so a seat stands out of the lane dwell by orders of magnitude
+(``SEAT_RATIO``). With *seat_ratio* set, a leaf of the bridge tree off its root (no room
+found further in) that holds a seat and spans at least ``SEAT_MIN_M`` is a room however
+small; its doorway is marked ``seated``. :func:`treadmap.topology.walked.walked_doors` asks
+this of the walked floor, where the lanes through one door are closed into one passage.
+
 A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
 two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
 Rooms whose doorway lies in a dead spot are separate pieces of seen space; :func:`gap_doors`
@@ -59,6 +67,7 @@ path, up to ``SHIFT_M``, to one that does.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import networkx as nx
@@ -85,12 +94,23 @@ HUB_ASPECT = 2.0
 #: ... and holds at least this much lane per square metre of it (lanes a metre or two apart; a
 #: ring of corridors round a block has a compact box but little lane in it).
 HUB_LANE_PER_M2 = 0.5
+#: A seat: lane dwell (:func:`_lane_dwell`) at least this many times its median along the
+#: lanes. Someone sits there for hours where a lane is passed in a second: on the dev weeks
+#: seats stand 300–400 times the median and every other place below 70 (40–250 score alike).
+SEAT_RATIO = 100.0
+#: A room found by its seat spans at least this, metres: its lane crosses the wall from the
+#: corridor and reaches the desk (a lane's stub beside the corridor does not).
+SEAT_MIN_M = 1.0
+#: ... and shows at least this much lane beyond its doorway, m² (the lane to the desk and the
+#: seat): a stub beyond the line comes and goes from epoch to epoch.
+SEAT_ROOM_M2 = 0.25
 
 
 @dataclass(slots=True)
 class _Side:
     """Lanes of one side of a cut: length and dwell, the box of the space they cover (pixels,
-    each lane pixel widened by its clearance) and the largest clearance (metres)."""
+    each lane pixel widened by its clearance), the largest clearance (metres) and the largest
+    lane dwell (a seat, :data:`SEAT_RATIO`)."""
 
     length: float = 0.0
     dwell: float = 0.0
@@ -99,6 +119,7 @@ class _Side:
     imin: float = float(1 << 30)
     imax: float = -1.0
     reach: float = 0.0
+    peak: float = 0.0
 
     def add(self, o: _Side) -> None:
         self.length += o.length
@@ -108,6 +129,7 @@ class _Side:
         self.imin = min(self.imin, o.imin)
         self.imax = max(self.imax, o.imax)
         self.reach = max(self.reach, o.reach)
+        self.peak = max(self.peak, o.peak)
 
     def extent(self, res: float) -> float:
         if self.jmax < 0:
@@ -140,7 +162,8 @@ def _edge_side(pix: npt.NDArray[np.int64], nx_: int, res: float,
     r = c / res
     return _Side(length=length, dwell=float(dwell[pix].sum()), jmin=float((js - r).min()),
                  jmax=float((js + r).max()), imin=float((is_ - r).min()),
-                 imax=float((is_ + r).max()), reach=float(c.max()))
+                 imax=float((is_ + r).max()), reach=float(c.max()),
+                 peak=float(dwell[pix].max()))
 
 
 def _lane_dwell(space: Space) -> npt.NDArray[np.float64]:
@@ -153,7 +176,8 @@ def _lane_dwell(space: Space) -> npt.NDArray[np.float64]:
 def bridge_doors(
     g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
-    max_width: float | None = None,
+    max_width: float | None = None, leaves_only: bool = False,
+    rooms_at: Sequence[tuple[int, int]] = (), seat_ratio: float | None = None,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts.
 
@@ -174,6 +198,16 @@ def bridge_doors(
     max_width : float or None, keyword-only
         A door's width: where the space at the offset is wider, the narrowest point of the
         bridge is taken instead (:func:`_door_on`).
+    leaves_only : bool, keyword-only
+        Only rooms with no room found further in (and no hub taken for a room): the doorways
+        a coarser view of the lanes adds to those of the lanes themselves.
+    rooms_at : sequence of (int, int), keyword-only
+        With *leaves_only*, pixels of doorways found otherwise: a part whose lanes (or the
+        bridge into it) pass nearest to one holds a room already and is no leaf.
+    seat_ratio : float or None, keyword-only
+        Where set, a leaf off the root holding a seat (lane dwell at least *seat_ratio* times
+        its median along the lanes) and spanning ``SEAT_MIN_M`` is a room however small
+        (module docstring); its doorway is marked ``seated``.
 
     Returns
     -------
@@ -202,6 +236,22 @@ def bridge_doors(
     >>> doors = bridge_doors(skeleton_graph(skel, space.res), skel, space, max_width=1.5)
     >>> sorted(int(c.p[1]) for c in doors)
     [32, 87, 142]
+
+    A lane 1.2 m long off a corridor spans no room, unless someone sits at its end:
+
+    >>> free = np.zeros((30, 120), dtype=bool)
+    >>> free[5:7, 5:115] = True                 # the corridor lane, 16.5 m
+    >>> free[7:15, 60:62] = True                # a short lane into an office
+    >>> dwell = free.astype(float)
+    >>> skel = skeleton_of(Space(free=free, res=0.15, dwell=dwell))
+    >>> g = skeleton_graph(skel, 0.15)
+    >>> bridge_doors(g, skel, Space(free=free, res=0.15, dwell=dwell), max_width=1.5,
+    ...              seat_ratio=100.0)
+    []
+    >>> dwell[13:15, 60:62] = 5000.0            # a desk: hours of sightings
+    >>> [(c.p, c.seated) for c in bridge_doors(
+    ...     g, skel, Space(free=free, res=0.15, dwell=dwell), max_width=1.5, seat_ratio=100.0)]
+    [((10, 60), True)]
     """
     if g.number_of_edges() == 0 or space.dwell is None:
         return []
@@ -247,11 +297,12 @@ def bridge_doors(
     tree.add_nodes_from(range(len(comps)))
     for u, v in bridges:
         tree.add_edge(comp_of[u], comp_of[v], bridge=(u, v), length=simple.edges[u, v]["length"])
+    held, held_bridges = _holding(simple, comp_of, bset, rooms_at if leaves_only else (), nx_)
     total_len = sum(s.length for s in stats) + sum(
         simple.edges[b]["length"] for b in bridges)
-    total_dwell = float(dw[np.unique(np.concatenate(
-        [d["pixels"] for _, _, d in simple.edges(data=True)]))].sum())
-    dwell_per_m = total_dwell / max(total_len, 1e-9)
+    lanes = np.unique(np.concatenate([d["pixels"] for _, _, d in simple.edges(data=True)]))
+    dwell_per_m = float(dw[lanes].sum()) / max(total_len, 1e-9)
+    seat = float("inf") if seat_ratio is None else seat_ratio * float(np.median(dw[lanes]))
     out: list[CriticalPoint | None] = []
 
     def with_bridge(side: _Side, br: tuple[int, int]) -> _Side:
@@ -262,13 +313,14 @@ def bridge_doors(
         both.add(_edge_side(e["pixels"], nx_, res, dw, e["length"], cl))
         return both
 
-    def door_from(br: tuple[int, int], comp: int) -> CriticalPoint | None:
+    def door_from(br: tuple[int, int], comp: int,
+                  offset: float | None = door_offset) -> CriticalPoint | None:
         # the doorway on bridge *br*, its path read from its end in component *comp*
         pix = simple.edges[br]["pixels"]
         start = br[0] if comp_of[br[0]] == comp else br[1]
         if int(pix[-1]) == start:
             pix = pix[::-1]
-        return _door_on(pix, skel, space, offset=door_offset, max_width=max_width, solid=solid)
+        return _door_on(pix, skel, space, offset=offset, max_width=max_width, solid=solid)
 
     for root_set in nx.connected_components(tree):
         root = _hub(tree, sorted(root_set), [s.length for s in stats])
@@ -284,6 +336,7 @@ def bridge_doors(
         nodes_of: dict[int, set[int]] = {}
         ports_of: dict[int, list[int]] = {}
         cuts_in: dict[int, list[int]] = {}  # indices into *out* of the doorways in a subtree
+        holds: dict[int, bool] = {}  # a doorway found otherwise lies in the subtree
         for node in order:
             s = _Side()
             s.add(stats[node])
@@ -300,6 +353,9 @@ def bridge_doors(
                     if not nodes_of[ch]:  # the child is a room: its doorway leaves from here
                         ports.append(br[0] if comp_of[br[0]] == node else br[1])
             unclaimed[node], nodes_of[node], ports_of[node] = s, own, ports
+            holds[node] = node in held or any(
+                holds[ch] or _key(tree.edges[node, ch]["bridge"]) in held_bridges
+                for ch in tree.neighbors(node) if parent.get(ch) == node)
             if node == root:
                 continue
             br = tree.edges[parent[node], node]["bridge"]
@@ -331,9 +387,19 @@ def bridge_doors(
                 for k in nested:
                     out[k] = None
                 room_like = True
+            seated = False
+            if not (room_like or ports or nested) and parent[node] == root:
+                # a short lane into a room where someone sits: a room however small
+                lane = with_bridge(s, br)
+                seated = room_like = lane.peak >= seat and lane.extent(res) >= SEAT_MIN_M
+            if room_like and leaves_only and (ports or nested or holds[node]
+                                              or _key(br) in held_bridges):
+                room_like = False
             if room_like:
-                cp = door_from(br, parent[node])
+                # a seated room's lane is short: its door midway, the seat beyond it
+                cp = door_from(br, parent[node], None if seated else door_offset)
                 if cp is not None:
+                    cp.seated = seated
                     out.append(cp)
                     cuts_in[node] = [len(out) - 1]
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
@@ -345,7 +411,8 @@ def bridge_doors(
         kids = [ch for ch in sorted(tree.neighbors(root)) if parent.get(ch) == root]
         beyond = [ch for ch in kids if any(out[k] is not None for k in cuts_in.get(ch, []))]
         ways = [ch for ch in beyond if nodes_of[ch]]
-        if len(ways) == 1 and (len(beyond) == 1 or stats[root].walked_like_a_room(res)):
+        if not leaves_only and len(ways) == 1 and (
+                len(beyond) == 1 or stats[root].walked_like_a_room(res)):
             corridor = ways[0]
             hub = _Side()
             hub.add(stats[root])
@@ -362,6 +429,35 @@ def bridge_doors(
     found = [c for c in out if c is not None]
     found.sort(key=lambda c: c.p)
     return found
+
+
+def _key(e: tuple[int, int]) -> tuple[int, int]:
+    return (min(e), max(e))
+
+
+def _holding(simple: nx.Graph, comp_of: dict[int, int], bridges: set[tuple[int, int]],
+             points: Sequence[tuple[int, int]], nx_: int,
+             ) -> tuple[set[int], set[tuple[int, int]]]:
+    """The 2-edge-connected components and the bridges of *simple* whose lanes pass nearest
+    to each of *points* (pixels ``(j, i)``)."""
+    if not points:
+        return set(), set()
+    from scipy.spatial import cKDTree
+
+    keys = [(min(u, v), max(u, v)) for u, v in simple.edges()]
+    pix = [np.asarray(simple.edges[k]["pixels"]) for k in keys]
+    owner = np.repeat(np.arange(len(keys)), [len(q) for q in pix])
+    js, is_ = np.divmod(np.concatenate(pix), nx_)
+    _, near = cKDTree(np.column_stack([js, is_])).query(np.asarray(points, dtype=np.float64))
+    comps: set[int] = set()
+    held: set[tuple[int, int]] = set()
+    for k in np.atleast_1d(near).tolist():
+        e = keys[int(owner[k])]
+        if e in bridges:
+            held.add(e)
+        else:
+            comps.add(comp_of[e[0]])
+    return comps, held
 
 
 class _Fans:

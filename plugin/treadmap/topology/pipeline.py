@@ -8,8 +8,10 @@ figures and for routes); :func:`to_topology` turns it into the shared
 
 Movement mode differs in one stage: on linked space the doorway candidates are the bridges of
 the skeleton graph that cut off room-like parts (:mod:`treadmap.topology.movement`), not the
-clearance minima, which on a net of walking lanes mark lanes rather than doors; regions are then
-split at the doorways of the lanes closed into walked floor (:mod:`treadmap.topology.walked`).
+clearance minima, which on a net of walking lanes mark lanes rather than doors. The lanes closed
+into walked floor (:mod:`treadmap.topology.walked`) add the bridges their lanes hide (several
+lanes through one door) and small offices found by the seat in them; regions are then split at
+the doorways of the walked floor's own map-mode segmentation.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from treadmap.model import (
 from treadmap.topology.critical import CriticalPoint, critical_points, dedupe, line_pixels
 from treadmap.topology.graph import simplify, skeleton_graph
 from treadmap.topology.movement import (
+    SEAT_ROOM_M2,
     bridge_doors,
     gap_doors,
     merge_wide_openings,
@@ -58,6 +61,7 @@ from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
     segment_walked_floor,
     split_at_walked_doors,
+    walked_doors,
     walked_floor,
 )
 
@@ -145,15 +149,24 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     backbone = simplify(g)
     if mode == "movement":
         pts = bridge_doors(g, skel, space, max_width=door_width)
+        bridged = [c.p for c in pts]
         pts += [c for c in pair_doors(g, skel, space, max_width=door_width)
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
                        for o in pts)]
+        # rooms entered by several lanes through one door: one passage of walked floor
+        pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
+                            rooms_at=bridged)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
         pts = outside_room_pieces(space, pts)
         labels, cuts = cut_regions(space, pts)
-        part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area)
+        # a room found by its seat is small: the lanes beyond its doorway are all it shows
+        area = np.bincount(labels.ravel())
+        part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
+                      keep=frozenset(q for q in (min((c.a, c.b), key=lambda q: (area[q], q))
+                                                 for c in cuts if c.point.seated)
+                                     if area[q] * space.res ** 2 >= SEAT_ROOM_M2))
         known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
                   max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
         extent = _extents(part.rooms, space.res)
@@ -172,7 +185,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
         for keep, drop in wide:
             _merge_region(part, keep, drop, extent)
-        _absorb_fragments(part, space.res, extent)
+        _absorb_fragments(part, space.res, extent,
+                          keep=_seated_rooms(part, extent, min_px=SEAT_ROOM_M2 / space.res ** 2))
         _one_door_per_opening(part, space, door_width=door_width)
         walked = segment_walked_floor(floor, settings=settings)
         if walked is not None:
@@ -222,14 +236,33 @@ def _unique_id(prefix: str, x: float, y: float, used: set[str]) -> str:
     return uid
 
 
-def _absorb_fragments(part: Partition, res: float, extent: dict[int, float]) -> None:
+def _seated_rooms(part: Partition, extent: dict[int, float], *,
+                  min_px: float) -> frozenset[int]:
+    """The regions behind the ``seated`` doorways of *part* (the smaller side of each)
+    holding at least *min_px* pixels."""
+    size = np.bincount(part.rooms.ravel())
+    out: set[int] = set()
+    for k in part.doors:
+        c = part.cuts[k]
+        if c.point.seated:
+            sides = (int(part.room_of[c.a]), int(part.room_of[c.b]))
+            r = min(sides, key=lambda q: (extent.get(q, 0.0), q))
+            if r < len(size) and size[r] >= min_px:
+                out.add(r)
+    return frozenset(out)
+
+
+def _absorb_fragments(part: Partition, res: float, extent: dict[int, float], *,
+                      keep: frozenset[int] = frozenset()) -> None:
     """Give regions spanning less than a room to the nearest region (within a room's span).
 
     Dead spots and seldom-used corners leave islands of seen space; they are parts of the room
-    around them, not rooms (movement mode)."""
+    around them, not rooms (movement mode). Regions in *keep* (rooms found by their seat)
+    stay."""
     rooms = part.rooms
     for lb in sorted(extent, key=lambda k: (extent[k], k)):
-        if extent.get(lb, 0.0) >= MIN_ROOM_EXTENT_M or not (rooms == lb).any():
+        if (lb in keep or extent.get(lb, 0.0) >= MIN_ROOM_EXTENT_M
+                or not (rooms == lb).any()):
             continue
         others = (rooms > 0) & (rooms != lb)
         if not others.any():

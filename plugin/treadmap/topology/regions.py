@@ -160,12 +160,13 @@ class UnionFind:
 
 def decide(
     space: Space, skel: Skeleton, labels: npt.NDArray[np.int32], cuts: list[Cut], *,
-    door_ratio: float, min_room_area: float,
+    door_ratio: float, min_room_area: float, keep: frozenset[int] = frozenset(),
 ) -> Partition:
     """Decide which cuts are doorways and merge the regions the others join.
 
     Pure: works on region statistics only (area, largest clearance) and cut clearance and
-    width. See the module docstring for the rules.
+    width. See the module docstring for the rules. Candidate regions in *keep* do not join a
+    neighbour for being smaller than *min_room_area* (a room found by its seat, movement mode).
     """
     n = int(labels.max()) + 1
     px_area = space.res * space.res
@@ -211,7 +212,7 @@ def decide(
         changed = False
         roots = sorted({uf.find(k) for k in range(1, n)}, key=lambda r: (r_area[r], r))
         for r in roots:
-            if r_area[r] >= min_room_area:
+            if r_area[r] >= min_room_area or r in keep:
                 continue
             best: Cut | None = None
             for c in cuts:

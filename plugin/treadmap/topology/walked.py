@@ -9,10 +9,17 @@ a map does; the map-mode segmentation (:func:`treadmap.topology.mapmode.map_part
 clearance minima of the skeleton with the bottleneck test, paper §5 Fig. 11, wall
 continuations, corridor mouths) finds that door. Its doorways no wider than a door are cut into
 the lane partition; a region falling into parts that each span a room is split at them.
+
+The same closing turns the lanes through one door — parallel, or looping through it — into one
+passage, so a room entered by several lanes hangs off the walked floor by a bridge of its
+skeleton graph (:func:`walked_doors`): the bridge test of
+:func:`treadmap.topology.movement.bridge_doors`, asked only for rooms with none further in, and
+with the seat test for small offices walked in a single short lane.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,7 +29,10 @@ from scipy import ndimage as ndi
 from treadmap.config import TopologySettings
 from treadmap.errors import TopologyError
 from treadmap.topology.critical import CriticalPoint, line_pixels
+from treadmap.topology.graph import skeleton_graph
+from treadmap.topology.movement import SEAT_RATIO, bridge_doors
 from treadmap.topology.regions import Cut, Partition, line_flow
+from treadmap.topology.skeleton import skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 
 #: Gaps between lanes narrower than this are walked floor: a room's lanes lie closer. A thin
@@ -69,6 +79,56 @@ def segment_walked_floor(floor: Space, *,
     except TopologyError:
         return None
     return WalkedFloor(passable=passable, partition=part)
+
+
+def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
+                 min_area_m2: float, rooms_at: Sequence[tuple[int, int]] = (),
+                 ) -> list[CriticalPoint]:
+    """Doorways of rooms hanging off the walked floor by one passage (module docstring).
+
+    The walked floor of *space* (:func:`walked_floor`: of the lanes the regions are found on,
+    every lane kept, however narrow — a small office is often walked in one) without its
+    pieces smaller than *min_area_m2*; the bridge doorways of its skeleton graph
+    (:func:`~treadmap.topology.movement.bridge_doors`: rooms with no room further in, with the
+    seat test) that do not cross a corridor — a passage as wide beside the line as at it
+    (:func:`~treadmap.topology.mapmode.cross_section`; a seated room's single lane is, and is
+    kept) — and lie farther than ``SAME_DOOR_M`` from every doorway in *known*.
+
+    *rooms_at* are pixels of doorways the lanes cut off rooms by (bridges): a part of the walked
+    floor holding one is no leaf — a dead-end corridor closes into one lane with the room at
+    its end. The walked floor lies on the raster of *space*, so the lines cut its lanes as
+    they are.
+
+    Examples
+    --------
+    Two lanes 0.45 m apart through one doorway into a room off a corridor lane: no bridge of
+    the lanes (they form a loop), but one of the walked floor, where they close into one
+    passage.
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> free = np.zeros((50, 140), dtype=bool)
+    >>> free[5:7, 5:135] = True                 # the corridor lane, 19.5 m
+    >>> free[7:16, 66:68] = free[7:16, 71:73] = True
+    >>> for k in range(16, 46, 5):              # the room's lanes, 7.5 m × 4.5 m
+    ...     free[k:k + 2, 45:95] = True
+    >>> free[16:46, 45:47] = free[16:46, 93:95] = True
+    >>> space = Space(free=free, res=0.15, dwell=free.astype(float))
+    >>> [(c.p, c.width) for c in walked_doors(space, [], max_width=1.5, min_area_m2=1.0)]
+    [((15, 69), 1.2)]
+    """
+    # both build on the pipeline module that calls this one: imported when used
+    from treadmap.topology.mapmode import cross_section
+    from treadmap.topology.pipeline import drop_specks
+
+    floor = drop_specks(walked_floor(space), min_area_m2=min_area_m2)
+    skel = skeleton_of(floor)
+    doors = bridge_doors(skeleton_graph(skel, floor.res), skel, floor, max_width=max_width,
+                         leaves_only=True, rooms_at=rooms_at, seat_ratio=SEAT_RATIO)
+    limit = SAME_DOOR_M / floor.res
+    return [c for c in doors
+            if (c.seated or not cross_section(floor.free, c))
+            and all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in known)]
 
 
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
