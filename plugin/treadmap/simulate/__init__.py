@@ -62,7 +62,7 @@ DEFAULT_SENSOR = SensorModel()
 DEFAULT_ROUTINE = Routine()
 #: Version of the simulator's behaviour, recorded in the sidecar (4: places stay when the plan
 #: is edited elsewhere, each kind of place picked independently; 5: meeting seats beside the
-#: meeting room's furniture, each meeting drawing its own chairs).
+#: meeting room's furniture).
 SIMULATOR_VERSION = "5"
 
 SCHEMA = pa.schema(

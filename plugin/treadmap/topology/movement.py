@@ -444,7 +444,7 @@ def _holding(simple: nx.Graph, comp_of: dict[int, int], bridges: set[tuple[int, 
         return set(), set()
     from scipy.spatial import cKDTree
 
-    keys = [(min(u, v), max(u, v)) for u, v in simple.edges()]
+    keys = [_key(e) for e in simple.edges()]
     pix = [np.asarray(simple.edges[k]["pixels"]) for k in keys]
     owner = np.repeat(np.arange(len(keys)), [len(q) for q in pix])
     js, is_ = np.divmod(np.concatenate(pix), nx_)

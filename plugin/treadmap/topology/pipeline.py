@@ -16,6 +16,7 @@ the doorways of the walked floor's own map-mode segmentation.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -162,11 +163,11 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         pts = outside_room_pieces(space, pts)
         labels, cuts = cut_regions(space, pts)
         # a room found by its seat is small: the lanes beyond its doorway are all it shows
+        seat_px = SEAT_ROOM_M2 / space.res ** 2
         area = np.bincount(labels.ravel())
         part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
-                      keep=frozenset(q for q in (min((c.a, c.b), key=lambda q: (area[q], q))
-                                                 for c in cuts if c.point.seated)
-                                     if area[q] * space.res ** 2 >= SEAT_ROOM_M2))
+                      keep=_seated_rooms(cuts, np.arange(len(area)), area,
+                                         lambda q: float(area[q]), min_px=seat_px))
         known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
                   max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
         extent = _extents(part.rooms, space.res)
@@ -185,8 +186,9 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
         for keep, drop in wide:
             _merge_region(part, keep, drop, extent)
-        _absorb_fragments(part, space.res, extent,
-                          keep=_seated_rooms(part, extent, min_px=SEAT_ROOM_M2 / space.res ** 2))
+        _absorb_fragments(part, space.res, extent, keep=_seated_rooms(
+            (part.cuts[k] for k in part.doors), part.room_of, np.bincount(part.rooms.ravel()),
+            lambda q: extent.get(q, 0.0), min_px=seat_px))
         _one_door_per_opening(part, space, door_width=door_width)
         walked = segment_walked_floor(floor, settings=settings)
         if walked is not None:
@@ -236,17 +238,16 @@ def _unique_id(prefix: str, x: float, y: float, used: set[str]) -> str:
     return uid
 
 
-def _seated_rooms(part: Partition, extent: dict[int, float], *,
+def _seated_rooms(cuts: Iterable[Cut], room_of: npt.NDArray[np.integer[Any]],
+                  size: npt.NDArray[np.integer[Any]], rank: Callable[[int], float], *,
                   min_px: float) -> frozenset[int]:
-    """The regions behind the ``seated`` doorways of *part* (the smaller side of each)
-    holding at least *min_px* pixels."""
-    size = np.bincount(part.rooms.ravel())
+    """The regions behind the ``seated`` doorways among *cuts*: of the two regions each joins
+    (candidate labels mapped through *room_of*), the one ranked first by *rank* (the smaller),
+    when it holds at least *min_px* pixels (*size*, by label)."""
     out: set[int] = set()
-    for k in part.doors:
-        c = part.cuts[k]
+    for c in cuts:
         if c.point.seated:
-            sides = (int(part.room_of[c.a]), int(part.room_of[c.b]))
-            r = min(sides, key=lambda q: (extent.get(q, 0.0), q))
+            r = min((int(room_of[c.a]), int(room_of[c.b])), key=lambda q: (rank(q), q))
             if r < len(size) and size[r] >= min_px:
                 out.add(r)
     return frozenset(out)
