@@ -102,14 +102,13 @@ def _pixel_graph(pixels: npt.NDArray[np.int64], nx_: int) -> tuple[npt.NDArray[n
     return np.concatenate(src), np.concatenate(dst)
 
 
-def _side_maxima(start: int, nbrs: list[list[int]], c: npt.NDArray[np.float64],
-                 steps: int) -> list[float]:
+def _side_maxima(start: int, nbrs: list[list[int]], c: list[float], steps: int) -> list[float]:
     """Largest clearance reachable from *start* within *steps* along each skeleton branch."""
     out = []
     for first in nbrs[start]:
         seen = {start, first}
         frontier = [first]
-        best = float(c[first])
+        best = c[first]
         for _ in range(steps):
             nxt = []
             for a in frontier:
@@ -117,7 +116,8 @@ def _side_maxima(start: int, nbrs: list[list[int]], c: npt.NDArray[np.float64],
                     if b not in seen:
                         seen.add(b)
                         nxt.append(b)
-                        best = max(best, float(c[b]))
+                        if c[b] > best:
+                            best = c[b]
             frontier = nxt
             if not frontier:
                 break
@@ -194,10 +194,11 @@ def critical_points(
         nbrs[a].append(b)
     steps = int(np.ceil(far / res))
     out: list[CriticalPoint] = []
+    c_list = c.tolist()  # Python floats: the branch walks read one per pixel
     for k in cand.tolist():
-        sides = _side_maxima(k, nbrs, c, steps)
-        if len(sides) != 2:
+        if len(nbrs[k]) != 2:  # a junction or an end: not a point on one passage
             continue
+        sides = _side_maxima(k, nbrs, c_list, steps)
         prom = min(sides) - float(c[k])
         if prom < rise:
             continue

@@ -66,74 +66,87 @@ def skeleton_graph(skel: Skeleton, res: float) -> nx.MultiGraph:
             j, i = divmod(int(rep), nx_)
             kind = "end" if sizes[lb] == 1 and count[j, i] <= 1 else "junction"
             g.add_node(int(rep), j=j, i=i, clearance=float(skel.clearance[j, i]), kind=kind)
-    visited = np.zeros(ny * nx_, dtype=bool)
     flat_mask = mask.ravel()
     clear_flat = skel.clearance.ravel()
+    pix = np.flatnonzero(flat_mask)
+    pj, pi = np.divmod(pix, nx_)
+    # each skeleton pixel's skeleton neighbours (flat indices, -1 for none), in _OFFS order
+    nb = np.full((len(pix), len(_OFFS)), -1, dtype=np.int64)
+    for k, (dj, di) in enumerate(_OFFS):
+        jj, ii = pj + dj, pi + di
+        ok = (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx_)
+        q = np.where(ok, jj * nx_ + ii, 0)
+        ok &= flat_mask[q]
+        nb[ok, k] = q[ok]
+    is_node = nodepix.ravel()[pix]
+    # a chain pixel has exactly two neighbours: the walk leaves it by the one it did not come
+    # from, so two lookups replace a scan of eight offsets per pixel (the walk is the cost)
+    chain = ~is_node
+    first_two = np.argsort(nb[chain] < 0, axis=1, kind="stable")[:, :2]
+    ends = np.take_along_axis(nb[chain], first_two, axis=1)
+    cpix = pix[chain].tolist()
+    nb0 = dict(zip(cpix, ends[:, 0].tolist(), strict=True))
+    nb1 = dict(zip(cpix, ends[:, 1].tolist(), strict=True))
+    node_pixels = pix[is_node].tolist()
+    lab_of = dict(zip(node_pixels, flat_lab[pix[is_node]].tolist(), strict=True))
+    node_of = {p: int(node_of_label[lb]) for p, lb in lab_of.items()}
+    visited: set[int] = set()
 
-    def neighbours(p: int) -> list[int]:
-        j, i = divmod(p, nx_)
-        out = []
-        for dj, di in _OFFS:
-            jj, ii = j + dj, i + di
-            if 0 <= jj < ny and 0 <= ii < nx_ and flat_mask[jj * nx_ + ii]:
-                out.append(jj * nx_ + ii)
-        return out
-
-    def add_edge(u: int, v: int, pix: list[int]) -> None:
-        arr = np.asarray(pix, dtype=np.int64)
+    def add_edge(u: int, v: int, path: list[int]) -> None:
+        arr = np.asarray(path, dtype=np.int64)
         js, is_ = np.divmod(arr, nx_)
         g.add_edge(u, v, length=_path_length(js, is_, 1.0) * res,
                    min_clearance=float(clear_flat[arr].min()), pixels=arr)
 
-    node_pixels = np.flatnonzero(nodepix.ravel())
-    for p in node_pixels.tolist():
-        u = int(node_of_label[flat_lab[p]])
-        for q in neighbours(p):
-            if nodepix.ravel()[q]:  # same 8-connected cluster, hence the same node
+    for p, row in zip(node_pixels, nb[is_node].tolist(), strict=True):
+        u = node_of[p]
+        lp = lab_of[p]
+        for q in row:
+            if q < 0 or q in lab_of:  # a node pixel: the same 8-connected cluster, same node
                 continue
-            if visited[q]:
+            if q in visited:
                 continue
             path = [u] if u != p else []
             path += [p, q]
-            visited[q] = True
+            visited.add(q)
             prev, cur = p, q
             while True:
-                nxt = [r for r in neighbours(cur)
-                       if r != prev and (not visited[r] or nodepix.ravel()[r])
-                       and not (cur == q and flat_lab[r] == flat_lab[p])]
-                nxt_nodes = [r for r in nxt if nodepix.ravel()[r]]
-                if nxt_nodes:
-                    r = nxt_nodes[0]
-                    path.append(r)
-                    v = int(node_of_label[flat_lab[r]])
-                    if v != r:
-                        path.append(v)
-                    add_edge(u, v, path)
-                    break
-                if not nxt:  # dead end inside a chain (should not happen): close as an end node
+                a = nb0[cur]
+                r = nb1[cur] if a == prev else a
+                if r in lab_of:
+                    if cur == q and lab_of[r] == lp:
+                        r = -1  # the chain returns to the cluster it left: a dead end
+                    else:
+                        path.append(r)
+                        v = node_of[r]
+                        if v != r:
+                            path.append(v)
+                        add_edge(u, v, path)
+                        break
+                elif r in visited:
+                    r = -1
+                if r < 0:  # dead end inside a chain (should not happen): close as an end node
                     g.add_node(cur, j=cur // nx_, i=cur % nx_, clearance=float(clear_flat[cur]),
                                kind="end")
                     add_edge(u, cur, path)
                     break
-                r = nxt[0]
-                visited[r] = True
+                visited.add(r)
                 path.append(r)
                 prev, cur = cur, r
     # isolated cycles (no junction, no end): one node per cycle, a self-loop
-    rest = flat_mask & ~visited & ~nodepix.ravel()
-    for p in np.flatnonzero(rest).tolist():
-        if visited[p]:
+    for p in cpix:
+        if p in visited:
             continue
-        visited[p] = True
+        visited.add(p)
         g.add_node(p, j=p // nx_, i=p % nx_, clearance=float(clear_flat[p]), kind="loop")
         path = [p]
         prev, cur = -1, p
         while True:
-            nxt = [r for r in neighbours(cur) if r != prev and not visited[r]]
-            if not nxt:
+            a = nb0[cur]
+            r = nb1[cur] if a == prev else a
+            if r in visited:
                 break
-            r = nxt[0]
-            visited[r] = True
+            visited.add(r)
             path.append(r)
             prev, cur = cur, r
         path.append(p)
@@ -152,14 +165,22 @@ def _merge_pixels(a: npt.NDArray[np.int64], a_from_u: bool, b: npt.NDArray[np.in
 def prune(g: nx.MultiGraph) -> nx.MultiGraph:
     """Remove every vertex connected to only one other: end points and spurs (paper §5)."""
     h = g.copy()
-    ends = [n for n in h.nodes if h.degree(n) == 1]
-    h.remove_nodes_from(ends)
+    _prune(h)
     return h
+
+
+def _prune(h: nx.MultiGraph) -> None:
+    h.remove_nodes_from([n for n in h.nodes if h.degree(n) == 1])
 
 
 def refine(g: nx.MultiGraph, *, res: float | None = None) -> nx.MultiGraph:
     """Replace every conduit vertex (exactly two connections) by one edge (paper §5)."""
     h = g.copy()
+    _refine(h)
+    return h
+
+
+def _refine(h: nx.MultiGraph) -> None:
     for n in sorted(h.nodes):
         if n not in h or h.degree(n) != 2 or h.number_of_edges(n, n) > 0:
             continue
@@ -181,7 +202,6 @@ def refine(g: nx.MultiGraph, *, res: float | None = None) -> nx.MultiGraph:
         h.remove_edge(n, b, kb)
         h.remove_node(n)
         h.add_edge(a, b, **attrs)
-    return h
 
 
 def _ends_at(p: npt.NDArray[np.int64], n: int) -> bool:
@@ -194,4 +214,9 @@ def _starts_at(p: npt.NDArray[np.int64], n: int) -> bool:
 
 def simplify(g: nx.MultiGraph) -> nx.MultiGraph:
     """Refine, prune, refine — the order the paper found best (Figure 10)."""
-    return refine(prune(refine(g)))
+    # one copy, edited in place: the same graph as the three copies of the composition
+    h = g.copy()
+    _refine(h)
+    _prune(h)
+    _refine(h)
+    return h

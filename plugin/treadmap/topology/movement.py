@@ -881,11 +881,10 @@ def pair_doors(
         # the cut-off side must not touch the edge of that neighbourhood
         near = nx.multi_source_dijkstra_path_length(simple, set(e1), cutoff=reach,
                                                     weight="length")
-        # connectivity only: a graph without the edge data copies much faster
-        view = simple.subgraph(near)
+        # connectivity only, read off the adjacency: a subgraph view iterates far slower
         local = nx.Graph()
-        local.add_nodes_from(view)
-        local.add_edges_from(view.edges())
+        local.add_nodes_from(near)
+        local.add_edges_from((u, v) for u in near for v in simple.adj[u] if v in near)
         edge_of_local = {n for n in local if simple.degree(n) > local.degree(n)}
         local.remove_edge(*e1)
         for u, v in nx.bridges(local):

@@ -24,6 +24,7 @@ import networkx as nx
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
 from shapely.geometry import LineString
 
 from treadmap.config import TopologySettings
@@ -291,23 +292,25 @@ def _one_space_per_opening(part: Partition, res: float, extent: dict[int, float]
     while merged:
         merged = False
         doors = sorted(part.doors, key=lambda k: part.cuts[k].point.p)
-        for n1, k1 in enumerate(doors):
-            c1 = part.cuts[k1]
+        if len(doors) < 2:
+            break
+        pts = np.asarray([part.cuts[k].point.p for k in doors], dtype=np.float64)
+        # only doorways near each other can be one opening: test those pairs, in the order
+        # the doorways sort (the first qualifying pair merges, then the search starts again)
+        near = sorted(cKDTree(pts).query_pairs(limit + 1.0))
+        for n1, n2 in near:
+            c1, c2 = part.cuts[doors[n1]], part.cuts[doors[n2]]
             s1 = {int(part.room_of[c1.a]), int(part.room_of[c1.b])}
-            for k2 in doors[n1 + 1:]:
-                c2 = part.cuts[k2]
-                s2 = {int(part.room_of[c2.a]), int(part.room_of[c2.b])}
-                if len(s1) != 2 or len(s2) != 2 or len(s1 & s2) != 1:
-                    continue
-                if np.hypot(c1.point.p[0] - c2.point.p[0],
-                            c1.point.p[1] - c2.point.p[1]) > limit:
-                    continue
-                (x,), (y,) = s1 - s2, s2 - s1
-                _merge_region(part, min(x, y), max(x, y), extent)
-                merged = True
-                break
-            if merged:
-                break
+            s2 = {int(part.room_of[c2.a]), int(part.room_of[c2.b])}
+            if len(s1) != 2 or len(s2) != 2 or len(s1 & s2) != 1:
+                continue
+            if np.hypot(c1.point.p[0] - c2.point.p[0],
+                        c1.point.p[1] - c2.point.p[1]) > limit:
+                continue
+            (x,), (y,) = s1 - s2, s2 - s1
+            _merge_region(part, min(x, y), max(x, y), extent)
+            merged = True
+            break
     part.doors = [k for k in part.doors
                   if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
 
