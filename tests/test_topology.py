@@ -25,7 +25,7 @@ from treadmap.topology import (
 )
 from treadmap.topology.graph import prune, refine, simplify, skeleton_graph
 from treadmap.topology.objects import find_objects
-from treadmap.topology.skeleton import skeleton_of
+from treadmap.topology.skeleton import Skeleton, skeleton_of
 from treadmap.topology.space import Space
 
 RES = 0.05
@@ -244,6 +244,46 @@ def test_skeleton_graph_of_a_ring_has_a_loop() -> None:
     assert nx.cycle_basis(nx.Graph(g)) or any(u == v for u, v in h.edges())
     total = sum(d["length"] for _, _, d in g.edges(data=True))
     assert total > 4 * 3.0  # the ring around the hole is ~ 4 × 3.5 m long
+
+
+def _skeleton(mask: np.ndarray, peak: tuple[int, int] | None = None) -> Skeleton:
+    clearance = np.where(mask, 0.5, 0.0)
+    if peak is not None:
+        clearance[peak] = 0.6  # the node's representative pixel: the clearest of its cluster
+    return Skeleton(mask=mask, clearance=clearance,
+                    nearest=np.zeros((2, *mask.shape), dtype=np.int64))
+
+
+def test_skeleton_graph_of_a_t_has_three_edges_covering_every_pixel() -> None:
+    m = np.zeros((12, 15), dtype=bool)
+    m[2, 2:13] = True   # the bar, end points (2, 2) and (2, 12)
+    m[3:10, 7] = True   # the stem, from the junction at (2, 7) down to (9, 7)
+    g = skeleton_graph(_skeleton(m, peak=(2, 7)), 0.1)
+    kinds = sorted(d["kind"] for _, d in g.nodes(data=True))
+    assert kinds == ["end", "end", "end", "junction"]
+    nx_ = m.shape[1]
+    assert 2 * nx_ + 7 in g  # the junction's pixels (2, 6..8) and (3, 7) are one node
+    assert g.number_of_edges() == 3
+    lengths = sorted(round(d["length"], 6) for _, _, d in g.edges(data=True))
+    assert lengths == [0.5, 0.5, 0.7]
+    # each path runs between its two nodes, and together they hold every skeleton pixel
+    for u, v, d in g.edges(data=True):
+        assert {int(d["pixels"][0]), int(d["pixels"][-1])} == {u, v}
+    held = set().union(*(d["pixels"].tolist() for _, _, d in g.edges(data=True)))
+    assert held == set(np.flatnonzero(m.ravel()).tolist())
+
+
+def test_skeleton_graph_of_a_lone_ring_is_one_loop_node() -> None:
+    m = np.zeros((10, 10), dtype=bool)
+    m[2, 3:7] = m[7, 3:7] = True
+    m[3:7, 2] = m[3:7, 7] = True   # an 8-connected ring of 16 pixels: no junction, no end
+    g = skeleton_graph(_skeleton(m), 0.1)
+    assert [d["kind"] for _, d in g.nodes(data=True)] == ["loop"]
+    (u, v, d), = g.edges(data=True)
+    assert u == v == 2 * 10 + 3   # its first pixel in raster order
+    assert len(d["pixels"]) == 17  # round the ring and back to the start
+    assert abs(d["length"] - (12 + 4 * np.sqrt(2.0)) * 0.1) < 1e-9
+    assert simplify(g).number_of_edges() == 1  # a loop is neither pruned nor refined away
 
 
 # ----------------------------------------------------------------------------------------------
