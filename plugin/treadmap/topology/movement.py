@@ -74,9 +74,11 @@ import networkx as nx
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
 
 from treadmap.model import LinkageDiagram
 from treadmap.topology.critical import CriticalPoint, _second_obstacle, line_pixels
+from treadmap.topology.graph import refine
 from treadmap.topology.linked import free_space_estimate
 from treadmap.topology.skeleton import Skeleton
 from treadmap.topology.space import FOUR, Space, box_extent
@@ -442,8 +444,6 @@ def _holding(simple: nx.Graph, comp_of: dict[int, int], bridges: set[tuple[int, 
     to each of *points* (pixels ``(j, i)``)."""
     if not points:
         return set(), set()
-    from scipy.spatial import cKDTree
-
     keys = [_key(e) for e in simple.edges()]
     pix = [np.asarray(simple.edges[k]["pixels"]) for k in keys]
     owner = np.repeat(np.arange(len(keys)), [len(q) for q in pix])
@@ -850,8 +850,6 @@ def pair_doors(
     corridor between two junctions, not a room. *reach* bounds the search for the partner
     opening (metres of lanes); the other options are those of :func:`bridge_doors`.
     """
-    from treadmap.topology.graph import refine
-
     if g.number_of_edges() == 0 or space.dwell is None:
         return []
     res = space.res
@@ -966,8 +964,6 @@ def _reach_beyond_way(g: nx.Graph, nodes: set[int] | frozenset[int], ports: list
             way_parts += [np.asarray(sub.edges[u, v]["pixels"])
                           for u, v in zip(path, path[1:], strict=False)]
     way = np.unique(np.concatenate(way_parts))
-    from scipy.spatial import cKDTree
-
     wj, wi = np.divmod(way, nx_)
     aj, ai = np.divmod(allp, nx_)
     d, _ = cKDTree(np.column_stack([wj, wi])).query(np.column_stack([aj, ai]))
