@@ -116,3 +116,29 @@ def test_topoloop_attributes_the_iou_lost() -> None:
     halves.regions = regions
     half = lost(halves)
     assert half["n_split"] >= 0.8 * len(truth.rooms) and half["merged"] == 0.0
+
+
+def test_coarsen_thins_each_person_and_adds_the_error_asked_for() -> None:
+    # tools/coarsen.py: every k-th sighting of each person (in time order), and isotropic
+    # Gaussian error whose 95 % radius is the one asked for; seeded, so the same bytes
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    load_chain()
+    coarsen = load_tool("coarsen").coarsen
+    n = 20000
+    rng = np.random.default_rng(5)
+    person = np.where(np.arange(n) % 3 == 0, "a", "b")  # interleaved, unsorted
+    t = rng.permutation(n).astype(np.float64)
+    table = pa.table({"person": person, "t": t, "x": np.zeros(n), "y": np.ones(n)})
+    thin = coarsen(table, error_r95=0.0, keep_every=2, seed=1)
+    for p in ("a", "b"):
+        mine = np.sort(t[person == p])
+        got = thin.filter(pc.equal(thin["person"], p))["t"].to_numpy()
+        assert np.array_equal(got, mine[::2])
+    noisy = coarsen(table, error_r95=0.3, keep_every=1, seed=1)
+    r = np.hypot(noisy["x"].to_numpy(), noisy["y"].to_numpy() - 1.0)
+    assert abs(float(np.quantile(r, 0.95)) - 0.3) < 0.01
+    assert noisy.equals(coarsen(table, error_r95=0.3, keep_every=1, seed=1))
+    assert not noisy.equals(coarsen(table, error_r95=0.3, keep_every=1, seed=2))
