@@ -607,7 +607,13 @@ def test_the_busiest_room_is_no_corridor_with_a_room_straight_off_it() -> None:
     doors = sorted(d.midpoint for d in topo.doorways)
     assert len(doors) == 3, doors
     for (x, y), want in zip(doors, ((3.45, 2.3), (3.45, 9.8), (16.95, 2.3)), strict=True):
-        assert abs(x - want[0]) < 0.3 and abs(y - want[1]) < 0.5, doors  # A-corridor, A-C, B
+        assert abs(x - want[0]) < 0.3, doors  # A-corridor, A-C, B
+        if want[1] > 5.0:
+            # A-C lies on the lane between A's net (to y = 8.8 m) and C's (from 11.25 m): the
+            # bridge puts it 1 m from A, the straight edge of C's walked floor at C's end
+            assert 8.8 < y < 11.3, doors
+        else:
+            assert abs(y - want[1]) < 0.5, doors
 
 
 def test_a_room_seen_only_where_people_sit_is_a_region_of_its_own() -> None:
@@ -915,3 +921,76 @@ def test_closing_by_distance_transforms_is_the_disc_closing() -> None:
         disc = ndi.binary_closing(np.pad(mask, r + 1), structure=xx * xx + yy * yy <= r * r)
         expected = disc[r + 1:-r - 1, r + 1:-r - 1] | mask
         assert np.array_equal(closed_over(mask, r), expected), (shape, r)
+
+
+
+def _corridor_band_with_short_visits() -> np.ndarray:
+    """A corridor walked solid 1.5 m deep along 18 m and two lanes leaving it through its lower
+    edge: 1.2 m in, then a patch 1 m across where the visitor stood (0.15 m px). Neither is a
+    room by its own span (2 m), and nobody sat."""
+    free = np.zeros((50, 130), dtype=bool)
+    free[5:15, 5:125] = True
+    for c in (40, 90):
+        free[15:23, c:c + 2] = True
+        free[23:30, c - 3:c + 4] = True
+    return free
+
+
+def _unrotate(p: tuple[int, int], shape: tuple[int, int], k: int) -> tuple[int, int]:
+    """Pixel *p* of ``np.rot90(a, k)`` (of shape *shape*) as a pixel of ``a``."""
+    j, i = p
+    for _ in range(k):
+        # rot90 maps a[j, i] to r[n - 1 - i, j] with n = a.shape[1]: undo one turn
+        j, i = i, shape[0] - 1 - j
+        shape = (shape[1], shape[0])
+    return j, i
+
+
+def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
+    from treadmap.topology.pipeline import analyse
+    from treadmap.topology.walked import wall_line_doors
+
+    free = _corridor_band_with_short_visits()
+    # every way the edge can face finds the same two doorways, across the lanes at the edge
+    for k in range(4):
+        f = np.ascontiguousarray(np.rot90(free, k))
+        doors = wall_line_doors(Space(free=f, res=0.15), [], max_width=1.5)
+        back = sorted(_unrotate(c.p, f.shape, k) for c in doors)
+        assert len(back) == 2, (k, back)
+        for (j, i), col in zip(back, (40, 90), strict=True):
+            assert 14 <= j <= 16 and col <= i <= col + 1, (k, back)
+        assert all(abs(c.width - 0.45) < 1e-9 for c in doors), [c.width for c in doors]
+    # the pipeline cuts the two visited offices off the corridor; without the wall line, the
+    # short visits are spurs of it (one region)
+    topo = analyse(Space(free=free, res=0.15, dwell=free.astype(np.float64)),
+                   mode="movement").topology
+    assert len(topo.regions) == 3 and len(topo.doorways) == 2, [
+        (r.id, r.area_m2) for r in topo.regions]
+    for d, x in zip(sorted(topo.doorways, key=lambda d: d.midpoint[0]), (6.15, 13.65),
+                    strict=True):
+        assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.3) < 0.2, d.midpoint
+
+
+def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:
+    from treadmap.topology.walked import wall_line_doors
+
+    # a lane leaving a single corridor lane: no band behind the line
+    free = np.zeros((40, 130), dtype=bool)
+    free[5:7, 5:125] = True
+    free[7:25, 60:62] = True
+    assert wall_line_doors(Space(free=free, res=0.15), [], max_width=1.5) == []
+    # a lane leaving the band at its very end: no edge on one side of it
+    free = _corridor_band_with_short_visits()
+    free[15:30, 86:95] = False
+    free[15:25, 6:8] = True
+    doors = wall_line_doors(Space(free=free, res=0.15), [], max_width=1.5)
+    assert [c.p[1] in (40, 41) for c in doors] == [True], [c.p for c in doors]
+    # a passage wider than a door through the edge is no doorway
+    free = _corridor_band_with_short_visits()
+    free[15:30, 30:45] = True
+    doors = wall_line_doors(Space(free=free, res=0.15), [], max_width=1.5)
+    assert [c.p[1] in (90, 91) for c in doors] == [True], [c.p for c in doors]
+    # a doorway already known within a metre is the same door
+    space = Space(free=_corridor_band_with_short_visits(), res=0.15)
+    known = wall_line_doors(space, [], max_width=1.5)
+    assert len(known) == 2 and wall_line_doors(space, known, max_width=1.5) == []

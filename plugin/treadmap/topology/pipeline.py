@@ -65,6 +65,7 @@ from treadmap.topology.walked import (
     split_at_walked_doors,
     walked_doors,
     walked_floor,
+    wall_line_doors,
 )
 
 #: A doorway's clearance is at most this fraction of the largest clearance of each side.
@@ -158,6 +159,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         # rooms entered by several lanes through one door: one passage of walked floor
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
                             rooms_at=bridged)
+        # a lane leaving a corridor through the straight edge of its walked floor passes a wall
+        pts += wall_line_doors(space, pts, max_width=door_width)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
@@ -262,20 +265,28 @@ def _absorb_fragments(part: Partition, res: float, extent: dict[int, float], *,
     around them, not rooms (movement mode). Regions in *keep* (rooms found by their seat)
     stay."""
     rooms = part.rooms
+    ny, nx_ = rooms.shape
+    # a region nearer than a room's span lies within that many pixels of the fragment's box:
+    # the distance transform need not cover the whole floor
+    reach = int(np.ceil(MIN_ROOM_EXTENT_M / res)) + 1
     for lb in sorted(extent, key=lambda k: (extent[k], k)):
-        if (lb in keep or extent.get(lb, 0.0) >= MIN_ROOM_EXTENT_M
-                or not (rooms == lb).any()):
+        if lb in keep or extent.get(lb, 0.0) >= MIN_ROOM_EXTENT_M:
             continue
-        others = (rooms > 0) & (rooms != lb)
+        js, is_ = np.nonzero(rooms == lb)
+        if len(js) == 0:
+            continue
+        j0, j1 = max(int(js.min()) - reach, 0), min(int(js.max()) + reach + 1, ny)
+        i0, i1 = max(int(is_.min()) - reach, 0), min(int(is_.max()) + reach + 1, nx_)
+        win = rooms[j0:j1, i0:i1]
+        others = (win > 0) & (win != lb)
         if not others.any():
             continue
         dist, idx = ndi.distance_transform_edt(~others, return_indices=True)
-        mask = rooms == lb
-        k = int(np.argmin(np.where(mask, dist, np.inf)))
+        k = int(np.argmin(np.where(win == lb, dist, np.inf)))
         if dist.flat[k] * res > MIN_ROOM_EXTENT_M:
             continue
-        j, i = divmod(k, rooms.shape[1])
-        _merge_region(part, int(rooms[idx[0, j, i], idx[1, j, i]]), lb, extent)
+        j, i = divmod(k, win.shape[1])
+        _merge_region(part, int(win[idx[0, j, i], idx[1, j, i]]), lb, extent)
     part.doors = [k for k in part.doors
                   if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
 
