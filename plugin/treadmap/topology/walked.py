@@ -205,8 +205,16 @@ def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int) -> list[tuple[
     left = cs[r, a] - cs[r, a - side]
     right = cs[r, b + side] - cs[r, b]
     good = (left >= EDGE_SHARE * side) & (right >= EDGE_SHARE * side)
-    return [(int(js[q]), int(x), int(y)) for q, x, y in zip(r[good], a[good], b[good],
-                                                              strict=True)]
+    # a lane crosses the jagged edge on a few rows in turn: the first (nearest the band) counts
+    out: list[tuple[int, int, int]] = []
+    first = 0  # crossings are in row order: those before *first* lie too many rows back
+    for q, x, y in zip(r[good].tolist(), a[good].tolist(), b[good].tolist(), strict=True):
+        j = int(js[q])
+        while first < len(out) and out[first][0] < j - 2 * jag:
+            first += 1
+        if not any(x < pb and pa < y for _, pa, pb in out[first:]):
+            out.append((j, x, y))
+    return out
 
 
 def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
@@ -263,8 +271,11 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
                 w, f = w[::-1], f[::-1]
             for j0, a, b in _crossings(np.ascontiguousarray(w), res, max_px):
                 # the lane of *space* where it leaves the band: the first row from the line
-                # outwards where the lanes through the crossing are no wider than a door
-                for j in range(max(j0 - EDGE_JAG_PX, 0), min(j0 + EDGE_JAG_PX + 1, f.shape[0])):
+                # outwards where the lanes through the crossing are no wider than a door (the
+                # walked floor's edge is jagged: failing that, the first one inwards)
+                rows = [*range(j0, min(j0 + EDGE_JAG_PX + 1, f.shape[0])),
+                        *range(j0 - 1, max(j0 - EDGE_JAG_PX, 0) - 1, -1)]
+                for j in rows:
                     cols = np.flatnonzero(f[j, a:b]) + a
                     if len(cols) == 0:
                         continue
