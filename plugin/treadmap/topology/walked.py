@@ -22,7 +22,7 @@ people walking along a corridor cover its floor up to its walls, so the corridor
 floor is a band with straight edges, and a lane leaving the band through its edge passes a
 wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
 continuations, :mod:`treadmap.topology.mapmode_walls`). On the 14 dev plans it adds
-+0.006 / +0.007 mean best IoU and +0.007 / +0.010 doorway F1 (seeds 1 / 2).
++0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2).
 """
 
 from __future__ import annotations
