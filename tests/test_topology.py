@@ -923,7 +923,6 @@ def test_closing_by_distance_transforms_is_the_disc_closing() -> None:
         assert np.array_equal(closed_over(mask, r), expected), (shape, r)
 
 
-
 def _corridor_band_with_short_visits() -> np.ndarray:
     """A corridor walked solid 1.5 m deep along 18 m and two lanes leaving it through its lower
     edge: 1.2 m in, then a patch 1 m across where the visitor stood (0.15 m px). Neither is a

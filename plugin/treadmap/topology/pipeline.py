@@ -157,10 +157,11 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
                        for o in pts)]
         # rooms entered by several lanes through one door: one passage of walked floor
+        lanes_floor = walked_floor(space)
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
-                            rooms_at=bridged)
+                            rooms_at=bridged, floor=lanes_floor)
         # a lane leaving a corridor through the straight edge of its walked floor passes a wall
-        pts += wall_line_doors(space, pts, max_width=door_width)
+        pts += wall_line_doors(space, pts, max_width=door_width, floor=lanes_floor)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it

@@ -92,7 +92,7 @@ def segment_walked_floor(floor: Space, *,
 
 def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
                  min_area_m2: float, rooms_at: Sequence[tuple[int, int]] = (),
-                 ) -> list[CriticalPoint]:
+                 floor: Space | None = None) -> list[CriticalPoint]:
     """Doorways of rooms hanging off the walked floor by one passage (module docstring).
 
     The walked floor of *space* (:func:`walked_floor`: of the lanes the regions are found on,
@@ -106,7 +106,7 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
     *rooms_at* are pixels of doorways the lanes cut off rooms by (bridges): a part of the walked
     floor holding one is no leaf — a dead-end corridor closes into one lane with the room at
     its end. The walked floor lies on the raster of *space*, so the lines cut its lanes as
-    they are.
+    they are. *floor* is ``walked_floor(space)`` where the caller has it already.
 
     Examples
     --------
@@ -130,14 +130,24 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
     from treadmap.topology.mapmode import cross_section
     from treadmap.topology.pipeline import drop_specks
 
-    floor = drop_specks(walked_floor(space), min_area_m2=min_area_m2)
+    floor = drop_specks(walked_floor(space) if floor is None else floor,
+                        min_area_m2=min_area_m2)
     skel = skeleton_of(floor)
     doors = bridge_doors(skeleton_graph(skel, floor.res), skel, floor, max_width=max_width,
                          leaves_only=True, rooms_at=rooms_at, seat_ratio=SEAT_RATIO)
-    limit = SAME_DOOR_M / floor.res
-    return [c for c in doors
-            if (c.seated or not cross_section(floor.free, c))
-            and all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in known)]
+    return _apart_from([c for c in doors if c.seated or not cross_section(floor.free, c)],
+                       known, SAME_DOOR_M / floor.res)
+
+
+def _apart_from(found: list[CriticalPoint], known: Sequence[CriticalPoint],
+                limit: float) -> list[CriticalPoint]:
+    """The doorways of *found* farther than *limit* pixels from every one in *known* (nearer,
+    they are the same door found again), in their order."""
+    if not known or not found:
+        return found
+    near = cKDTree(np.asarray([c.p for c in known], dtype=np.float64)).query(
+        np.asarray([c.p for c in found], dtype=np.float64), distance_upper_bound=limit)[0]
+    return [c for c, d in zip(found, near, strict=True) if d > limit]
 
 
 #: Walked floor at least this deep behind a wall line: a band of lanes closed into floor (a
@@ -217,8 +227,8 @@ def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int) -> list[tuple[
     return out
 
 
-def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
-                    max_width: float) -> list[CriticalPoint]:
+def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: float,
+                    floor: Space | None = None) -> list[CriticalPoint]:
     """Doorways where a lane crosses the straight edge of a band of walked floor.
 
     People walking along a corridor cover its floor up to its walls, so the walked floor
@@ -232,7 +242,8 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
     line and reaching ``BEYOND_M`` past it. Edges are looked for along the raster's rows and
     columns, facing all four ways (walls of most buildings run so). The doorway line runs
     along the edge across the lane of *space* there; doorways within ``SAME_DOOR_M`` of one in
-    *known* or of one found before (in pixel order) are the same door.
+    *known* or of one found before (in pixel order) are the same door. *floor* is
+    ``walked_floor(space)`` where the caller has it already.
 
     Examples
     --------
@@ -258,9 +269,8 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
     []
     """
     res = space.res
-    w0 = walked_floor(space).free
+    w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
-    ny, nx_ = space.shape
     found: list[CriticalPoint] = []
     # the four ways an edge can face: rows or columns, the band before or after the line
     for transpose in (False, True):
@@ -301,10 +311,7 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *,
                                            width=width, prominence=0.0, edge=(-1, -1, -1)))
     limit = SAME_DOOR_M / res
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
-    if known and found:
-        near = cKDTree(np.asarray([c.p for c in known], dtype=np.float64)).query(
-            np.asarray([c.p for c in found], dtype=np.float64), distance_upper_bound=limit)[0]
-        found = [c for c, d in zip(found, near, strict=True) if d > limit]
+    found = _apart_from(found, known, limit)
     out: list[CriticalPoint] = []
     for c in found:
         if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in out):
