@@ -970,6 +970,48 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
         assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.3) < 0.2, d.midpoint
 
 
+def _office_walked_once(band: bool) -> np.ndarray:
+    """A corridor 18 m long — walked solid 1.5 m deep, or a single lane — and an office off
+    it walked once: a lane 1.2 m through the wall, then 2.4 m along the desks (0.15 m px).
+    Beyond its doorway line the office holds 0.945 m² of linked space, under a room's 1 m²."""
+    free = np.zeros((40, 130), dtype=bool)
+    free[5:15, 5:125] = True
+    if not band:
+        free[5:13, 5:125] = False
+    free[15:23, 60:62] = True
+    free[23:25, 53:69] = True
+    return free
+
+
+def test_a_doorway_a_wall_line_confirms_keeps_its_room_however_small() -> None:
+    from treadmap.topology.graph import skeleton_graph
+    from treadmap.topology.movement import bridge_doors
+    from treadmap.topology.pipeline import analyse
+    from treadmap.topology.skeleton import skeleton_of
+    from treadmap.topology.walked import wall_confirmed, wall_crossings
+
+    free = _office_walked_once(band=True)
+    space = Space(free=free, res=0.15, dwell=free.astype(np.float64))
+    # the lanes' bridge finds the doorway, and the lane crosses the band's edge beside it
+    skel = skeleton_of(space)
+    doors = bridge_doors(skeleton_graph(skel, 0.15), skel, space, max_width=1.5)
+    crossings = wall_crossings(space, max_width=1.5)
+    assert [c.p for c in doors] == [(17, 60)] and [c.p for c in crossings] == [(15, 61)]
+    assert [c.walled for c in wall_confirmed(doors, crossings, 0.15)] == [True]
+    # so the office stays a room of its own, although smaller than a room's area
+    topo = analyse(space, mode="movement").topology
+    assert sorted(round(r.area_m2, 3) for r in topo.regions) == [0.945, 27.135], [
+        (r.id, r.area_m2) for r in topo.regions]
+    [door] = topo.doorways
+    assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.2, door
+    # off a single corridor lane no wall is seen: the small lane is a spur of the corridor
+    free = _office_walked_once(band=False)
+    topo = analyse(Space(free=free, res=0.15, dwell=free.astype(np.float64)),
+                   mode="movement").topology
+    assert len(topo.regions) == 1 and not topo.doorways, [(r.id, r.area_m2)
+                                                           for r in topo.regions]
+
+
 def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:
     from treadmap.topology.walked import wall_line_doors
 

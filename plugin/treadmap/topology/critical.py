@@ -29,6 +29,8 @@ class CriticalPoint:
     (the opening the line spans), ``edge`` the skeleton-graph edge it lies on. ``seated``
     marks the doorway of a room found by the seat in it (movement mode,
     :func:`treadmap.topology.movement.bridge_doors`): its region stays however small.
+    ``walled`` marks one where a lane leaves a corridor through a wall
+    (:func:`treadmap.topology.walked.wall_confirmed`): its region stays however small too.
     """
 
     p: tuple[int, int]
@@ -39,6 +41,7 @@ class CriticalPoint:
     prominence: float
     edge: tuple[int, int, int]
     seated: bool = False
+    walled: bool = False
 
 
 def _second_obstacle(free: BoolArray, p: tuple[int, int], q1: tuple[int, int],

@@ -65,6 +65,8 @@ from treadmap.topology.walked import (
     split_at_walked_doors,
     walked_doors,
     walked_floor,
+    wall_confirmed,
+    wall_crossings,
     wall_line_doors,
 )
 
@@ -160,19 +162,23 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         lanes_floor = walked_floor(space)
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
                             rooms_at=bridged, floor=lanes_floor)
-        # a lane leaving a corridor through the straight edge of its walked floor passes a wall
-        pts += wall_line_doors(space, pts, max_width=door_width, floor=lanes_floor)
+        # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
+        # a doorway found there already keeps its room however small, others are new doorways
+        crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
+        pts = wall_confirmed(pts, crossings, space.res)
+        pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
         pts = outside_room_pieces(space, pts)
         labels, cuts = cut_regions(space, pts)
-        # a room found by its seat is small: the lanes beyond its doorway are all it shows
+        # a room found by its seat, or behind a wall, is small: the lanes beyond its doorway
+        # are all it shows
         seat_px = SEAT_ROOM_M2 / space.res ** 2
         area = np.bincount(labels.ravel())
         part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
-                      keep=_seated_rooms(cuts, np.arange(len(area)), area,
-                                         lambda q: float(area[q]), min_px=seat_px))
+                      keep=_kept_rooms(cuts, np.arange(len(area)), area,
+                                       lambda q: float(area[q]), min_px=seat_px))
         known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
                   max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
         extent = _extents(part.rooms, space.res)
@@ -191,7 +197,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
         for keep, drop in wide:
             _merge_region(part, keep, drop, extent)
-        _absorb_fragments(part, space.res, extent, keep=_seated_rooms(
+        _absorb_fragments(part, space.res, extent, keep=_kept_rooms(
             (part.cuts[k] for k in part.doors), part.room_of, np.bincount(part.rooms.ravel()),
             lambda q: extent.get(q, 0.0), min_px=seat_px))
         _one_door_per_opening(part, space, door_width=door_width)
@@ -243,16 +249,32 @@ def _unique_id(prefix: str, x: float, y: float, used: set[str]) -> str:
     return uid
 
 
-def _seated_rooms(cuts: Iterable[Cut], room_of: npt.NDArray[np.integer[Any]],
-                  size: npt.NDArray[np.integer[Any]], rank: Callable[[int], float], *,
-                  min_px: float) -> frozenset[int]:
-    """The regions behind the ``seated`` doorways among *cuts*: of the two regions each joins
-    (candidate labels mapped through *room_of*), the one ranked first by *rank* (the smaller),
-    when it holds at least *min_px* pixels (*size*, by label)."""
+def _kept_rooms(cuts: Iterable[Cut], room_of: npt.NDArray[np.integer[Any]],
+                size: npt.NDArray[np.integer[Any]], rank: Callable[[int], float], *,
+                min_px: float) -> frozenset[int]:
+    """The regions behind the ``seated`` or ``walled`` doorways among *cuts* (rooms however
+    small, :class:`~treadmap.topology.critical.CriticalPoint`), when they hold at least
+    *min_px* pixels (*size*, by label). Of the two regions a seated doorway joins (candidate
+    labels mapped through *room_of*), that is the one ranked first by *rank* (the smaller);
+    of those a walled one joins, the one ranked first of those with no other neighbour — the
+    room its lane enters, not a stretch of lane between two doorways."""
+    cuts = list(cuts)
+    ends = [(int(room_of[c.a]), int(room_of[c.b])) for c in cuts]
+    neighbours: dict[int, set[int]] = {}
+    for a, b in ends:
+        if a != b:
+            neighbours.setdefault(a, set()).add(b)
+            neighbours.setdefault(b, set()).add(a)
     out: set[int] = set()
-    for c in cuts:
+    for c, (a, b) in zip(cuts, ends, strict=True):
         if c.point.seated:
-            r = min((int(room_of[c.a]), int(room_of[c.b])), key=lambda q: (rank(q), q))
+            pool = [a, b]
+        elif c.point.walled:
+            pool = [q for q in (a, b) if len(neighbours.get(q, ())) == 1]
+        else:
+            continue
+        if pool:
+            r = min(pool, key=lambda q: (rank(q), q))
             if r < len(size) and size[r] >= min_px:
                 out.add(r)
     return frozenset(out)

@@ -22,7 +22,10 @@ people walking along a corridor cover its floor up to its walls, so the corridor
 floor is a band with straight edges, and a lane leaving the band through its edge passes a
 wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
 continuations, :mod:`treadmap.topology.mapmode_walls`). On the 14 dev plans it adds
-+0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2).
++0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). Where another
+stage found the doorway there already, the crossing confirms it (:func:`wall_confirmed`): the
+room it leads into stays however small its lanes are, as a seated room does (+0.009 / +0.000
+mean best IoU, +0.006 / +0.000 adjacency F1).
 """
 
 from __future__ import annotations
@@ -228,7 +231,8 @@ def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int) -> list[tuple[
 
 
 def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: float,
-                    floor: Space | None = None) -> list[CriticalPoint]:
+                    floor: Space | None = None,
+                    crossings: Sequence[CriticalPoint] | None = None) -> list[CriticalPoint]:
     """Doorways where a lane crosses the straight edge of a band of walked floor.
 
     People walking along a corridor cover its floor up to its walls, so the walked floor
@@ -243,7 +247,8 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     columns, facing all four ways (walls of most buildings run so). The doorway line runs
     along the edge across the lane of *space* there; doorways within ``SAME_DOOR_M`` of one in
     *known* or of one found before (in pixel order) are the same door. *floor* is
-    ``walked_floor(space)`` where the caller has it already.
+    ``walked_floor(space)`` and *crossings* ``wall_crossings(space, ...)`` where the caller
+    has them already.
 
     Examples
     --------
@@ -268,6 +273,22 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     >>> wall_line_doors(Space(free=free, res=0.15), [], max_width=1.5)
     []
     """
+    limit = SAME_DOOR_M / space.res
+    if crossings is None:
+        crossings = wall_crossings(space, max_width=max_width, floor=floor)
+    found = _apart_from(list(crossings), known, limit)
+    out: list[CriticalPoint] = []
+    for c in found:
+        if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in out):
+            out.append(c)
+    return out
+
+
+def wall_crossings(space: Space, *, max_width: float,
+                   floor: Space | None = None) -> list[CriticalPoint]:
+    """Every line where a lane crosses the straight edge of a band of walked floor, sorted by
+    pixel — one per crossing, the same opening possibly several times (the tests and the line
+    of :func:`wall_line_doors`, which keeps one per door)."""
     res = space.res
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
@@ -309,14 +330,37 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
                 width = float(hi - lo + 2) * res
                 found.append(CriticalPoint(p=pts[0], q1=pts[1], q2=pts[2], clearance=width / 2,
                                            width=width, prominence=0.0, edge=(-1, -1, -1)))
-    limit = SAME_DOOR_M / res
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
-    found = _apart_from(found, known, limit)
-    out: list[CriticalPoint] = []
-    for c in found:
-        if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in out):
-            out.append(c)
-    return out
+    return found
+
+
+def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
+                   res: float) -> list[CriticalPoint]:
+    """*doors* with ``walled`` set on those within ``SAME_DOOR_M`` of a wall crossing
+    (:func:`wall_crossings`; *res* is their raster's, m/px), the others as they are.
+
+    A lane leaving a corridor's walked band through its straight edge passes a wall, so the
+    lane beyond is a room's however little of it people walked: the region behind such a
+    doorway stays, as a seated room's does, when it is smaller than a room's area (a single
+    lane 3 m into an office covers under 1 m² of linked space). Found by another stage
+    first, the doorway keeps that stage's line (placed on its own evidence).
+
+    Examples
+    --------
+    >>> from treadmap.topology.critical import CriticalPoint
+    >>> def door(j, i):
+    ...     return CriticalPoint(p=(j, i), q1=(j, i - 2), q2=(j, i + 2), clearance=0.3,
+    ...                          width=0.6, prominence=0.0, edge=(-1, -1, -1))
+    >>> [c.walled for c in wall_confirmed([door(15, 60), door(15, 90)], [door(16, 61)], 0.15)]
+    [True, False]
+    """
+    if not doors or not crossings:
+        return list(doors)
+    near = cKDTree(np.asarray([c.p for c in crossings], dtype=np.float64)).query(
+        np.asarray([c.p for c in doors], dtype=np.float64),
+        distance_upper_bound=SAME_DOOR_M / res)[0]
+    return [replace(c, walled=True) if d <= SAME_DOOR_M / res else c
+            for c, d in zip(doors, near, strict=True)]
 
 
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
