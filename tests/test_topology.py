@@ -389,6 +389,9 @@ def test_merge_wide_openings_merges_only_wider_than_a_door() -> None:
     rooms[35, 10:15] = 3  # a 0.5 m doorway from region 1 to region 3
     assert merge_wide_openings(rooms, 0.1, max_door_m=1.5) == [(1, 2)]
     assert merge_wide_openings(rooms, 0.1, max_door_m=3.5) == []
+    # a wall known between two regions (a walled doorway joins them) keeps them apart
+    assert merge_wide_openings(rooms, 0.1, max_door_m=1.5, apart={(1, 2)}) == []
+    assert merge_wide_openings(rooms, 0.1, max_door_m=1.5, apart={(1, 3)}) == [(1, 2)]
 
 
 def test_movement_space_keeps_every_seen_and_linked_cell() -> None:

@@ -67,7 +67,7 @@ path, up to ``SHIFT_M``, to one that does.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import networkx as nx
@@ -1076,14 +1076,19 @@ def sitting_places(seen: Space, kept: Space, rooms: npt.NDArray[np.int32], *,
 
 
 def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
-                        max_door_m: float) -> list[tuple[int, int]]:
+                        max_door_m: float,
+                        apart: Collection[tuple[int, int]] = ()) -> list[tuple[int, int]]:
     """Pairs of regions to merge because they touch along more than a door's width.
 
     A doorway is narrow (paper §5: a critical line no wider than a door); two regions of linked
     space that share a boundary of free space longer than *max_door_m* are parts of one room
     split at a branching of its lanes, not two rooms behind a door. The contact length is the
     span (bounding-box diagonal plus one pixel) of the pixels of either side touching the other.
-    Returns ``(keep, drop)`` label pairs in the order they are to be applied.
+    Pairs ``(a, b)`` with ``a < b`` in *apart* stay apart: a wall is known between them (a
+    doorway where a lane leaves a corridor through a wall,
+    :func:`treadmap.topology.walked.wall_confirmed`), so they touch at that door and
+    somewhere else, not along one wide opening. Returns ``(keep, drop)`` label pairs in the
+    order they are to be applied.
     """
     span: dict[tuple[int, int], list[int]] = {}
     for axis in (0, 1):
@@ -1112,7 +1117,7 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
         box = span[key]
         # the two rows/cols of the contact pairs add one pixel across the boundary
         length = float(np.hypot(box[1] - box[0], box[3] - box[2])) * res
-        if length <= max_door_m:
+        if length <= max_door_m or key in apart:
             continue
         ra, rb = find(key[0]), find(key[1])
         if ra == rb:

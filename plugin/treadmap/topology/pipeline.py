@@ -193,8 +193,13 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                                  flow=line_flow(space, *line_pixels(cp, space.shape))))
             part.doors.append(len(part.cuts) - 1)
         _one_space_per_opening(part, space.res, extent)
-        # regions touching along well over a door's width are one room split at a lane branch
-        wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width)
+        # regions touching along well over a door's width are one room split at a lane branch,
+        # unless a wall is known between them
+        walled = {(min(a, b), max(a, b)) for a, b in (
+            (int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
+            for k in part.doors if part.cuts[k].point.walled)}
+        wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width,
+                                   apart=walled)
         for keep, drop in wide:
             _merge_region(part, keep, drop, extent)
         _absorb_fragments(part, space.res, extent, keep=_kept_rooms(

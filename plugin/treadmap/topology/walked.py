@@ -24,8 +24,10 @@ wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of
 continuations, :mod:`treadmap.topology.mapmode_walls`). On the 14 dev plans it adds
 +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). Where another
 stage found the doorway there already, the crossing confirms it (:func:`wall_confirmed`): the
-room it leads into stays however small its lanes are, as a seated room does (+0.009 / +0.000
-mean best IoU, +0.006 / +0.000 adjacency F1).
+room it leads into stays however small its lanes are, as a seated room does, and is not
+merged with the region across for touching it along a wide contact elsewhere
+(:func:`~treadmap.topology.movement.merge_wide_openings`): +0.010 / +0.004 mean best IoU and
++0.009 / +0.003 adjacency F1 together.
 """
 
 from __future__ import annotations
