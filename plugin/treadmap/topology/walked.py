@@ -144,15 +144,22 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
                        known, SAME_DOOR_M / floor.res)
 
 
+def _near(found: Sequence[CriticalPoint], known: Sequence[CriticalPoint],
+          limit: float) -> list[bool]:
+    """For each doorway of *found*, whether one of *known* lies within *limit* pixels of it
+    (the same door found again)."""
+    if not known or not found:
+        return [False] * len(found)
+    dist = cKDTree(np.asarray([c.p for c in known], dtype=np.float64)).query(
+        np.asarray([c.p for c in found], dtype=np.float64), distance_upper_bound=limit)[0]
+    return [bool(d <= limit) for d in dist]
+
+
 def _apart_from(found: list[CriticalPoint], known: Sequence[CriticalPoint],
                 limit: float) -> list[CriticalPoint]:
     """The doorways of *found* farther than *limit* pixels from every one in *known* (nearer,
     they are the same door found again), in their order."""
-    if not known or not found:
-        return found
-    near = cKDTree(np.asarray([c.p for c in known], dtype=np.float64)).query(
-        np.asarray([c.p for c in found], dtype=np.float64), distance_upper_bound=limit)[0]
-    return [c for c, d in zip(found, near, strict=True) if d > limit]
+    return [c for c, n in zip(found, _near(found, known, limit), strict=True) if not n]
 
 
 #: Walked floor at least this deep behind a wall line: a band of lanes closed into floor (a
@@ -356,13 +363,8 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     >>> [c.walled for c in wall_confirmed([door(15, 60), door(15, 90)], [door(16, 61)], 0.15)]
     [True, False]
     """
-    if not doors or not crossings:
-        return list(doors)
-    near = cKDTree(np.asarray([c.p for c in crossings], dtype=np.float64)).query(
-        np.asarray([c.p for c in doors], dtype=np.float64),
-        distance_upper_bound=SAME_DOOR_M / res)[0]
-    return [replace(c, walled=True) if d <= SAME_DOOR_M / res else c
-            for c, d in zip(doors, near, strict=True)]
+    return [replace(c, walled=True) if n else c
+            for c, n in zip(doors, _near(doors, crossings, SAME_DOOR_M / res), strict=True)]
 
 
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
