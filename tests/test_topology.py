@@ -976,7 +976,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
 def _office_walked_once(band: bool) -> np.ndarray:
     """A corridor 18 m long — walked solid 1.5 m deep, or a single lane — and an office off
     it walked once: a lane 1.2 m through the wall, then 2.4 m along the desks (0.15 m px).
-    Beyond its doorway line the office holds 0.945 m² of linked space, under a room's 1 m²."""
+    Beyond its doorway line the office holds 0.9 m² of linked space, under a room's 1 m²."""
     free = np.zeros((40, 130), dtype=bool)
     free[5:15, 5:125] = True
     if not band:
@@ -1003,7 +1003,7 @@ def test_a_doorway_a_wall_line_confirms_keeps_its_room_however_small() -> None:
     assert [c.walled for c in wall_confirmed(doors, crossings, 0.15)] == [True]
     # so the office stays a room of its own, although smaller than a room's area
     topo = analyse(space, mode="movement").topology
-    assert sorted(round(r.area_m2, 3) for r in topo.regions) == [0.945, 27.135], [
+    assert sorted(round(r.area_m2, 3) for r in topo.regions) == [0.9, 27.18], [
         (r.id, r.area_m2) for r in topo.regions]
     [door] = topo.doorways
     assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.2, door
@@ -1038,3 +1038,32 @@ def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:
     space = Space(free=_corridor_band_with_short_visits(), res=0.15)
     known = wall_line_doors(space, [], max_width=1.5)
     assert len(known) == 2 and wall_line_doors(space, known, max_width=1.5) == []
+
+
+def test_a_bridge_doorway_lies_where_the_walked_floor_narrows() -> None:
+    from treadmap.topology.movement import bridge_doors
+
+    # a corridor lane along its wall (row 14) and a lane 2.7 m long off it, through a door
+    # (rows 14-16) into a room walked round its edge
+    free = np.zeros((50, 260), dtype=bool)
+    free[11:14, 5:255] = True
+    free[14:32, 60:62] = True
+    free[30:32, 40:82] = free[44:46, 40:82] = True
+    free[32:46, 40:42] = free[32:46, 80:82] = True
+    space = Space(free=free, res=0.15, dwell=free.astype(np.float64))
+    skel = skeleton_of(space)
+    g = skeleton_graph(skel, space.res)
+    # the corridor lane runs by the wall, so a metre from it lies inside the room
+    [deep] = bridge_doors(g, skel, space, max_width=1.5)
+    assert deep.p == (19, 60)
+    # the walked floor: the corridor's up to its wall, the door 0.6 m, the room's beyond
+    walked = np.zeros_like(free)
+    walked[5:14, 5:255] = True
+    walked[14:17, 59:63] = True
+    walked[17:46, 40:82] = True
+    [door] = bridge_doors(g, skel, space, max_width=1.5, floor=replace(space, free=walked))
+    assert door.p == (16, 60) and door.width == deep.width
+    # a floor as wide at the door as beyond it leaves the doorway where it was
+    walked[14:17, 40:82] = True
+    assert [c.p for c in bridge_doors(g, skel, space, max_width=1.5,
+                                      floor=replace(space, free=walked))] == [(19, 60)]

@@ -59,10 +59,16 @@ seen cell and every linked edge of the (reflection-free) Linkage Diagram.
 
 The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
-the path is shorter, with a line across linked space there; where the space there is wider than
-a door, at the narrowest point of the path. A line that does not part the way there (it ends
-on a speck of never-linked cells inside the lane, which the way goes round) moves along the
-path, up to ``SHIFT_M``, to one that does.
+the path is shorter, with a line across linked space there. Given the walked floor (the lanes
+closed over the gaps between them, :func:`treadmap.topology.walked.walked_floor`), it moves to
+where that floor is narrowest within ``NARROW_REACH_M`` of the junction, and narrower than at
+the junction: the lanes through a door close into a passage between its jambs, narrower than
+the corridor's floor before it and the fan of lanes beyond (on the 14 dev plans, seeds 1 / 2:
+doorway F1 +0.013 / +0.001, mean best IoU +0.002 / +0.006, recall +0.002 / +0.005; bridge
+doorways 0.5–1.5 m too deep in the room fell from 44 to 35 on seed 1). Where the space there
+is wider than a door, the doorway lies at the narrowest point of the path. A line that does
+not part the way there (it ends on a speck of never-linked cells inside the lane, which the way
+goes round) moves along the path, up to ``SHIFT_M``, to one that does.
 """
 
 from __future__ import annotations
@@ -180,6 +186,7 @@ def bridge_doors(
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
     max_width: float | None = None, leaves_only: bool = False,
     rooms_at: Sequence[tuple[int, int]] = (), seat_ratio: float | None = None,
+    floor: Space | None = None,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts.
 
@@ -210,6 +217,10 @@ def bridge_doors(
         Where set, a leaf off the root holding a seat (lane dwell at least *seat_ratio* times
         its median along the lanes) and spanning ``SEAT_MIN_M`` is a room however small
         (module docstring); its doorway is marked ``seated``.
+    floor : Space or None, keyword-only
+        The walked floor of *space* (:func:`treadmap.topology.walked.walked_floor`, same
+        raster). Where given, a doorway moves to where the walked floor is narrowest near
+        the bridge's corridor-side end (:func:`_door_on`).
 
     Returns
     -------
@@ -261,6 +272,7 @@ def bridge_doors(
     res = space.res
     dw = _lane_dwell(space)
     solid = _without_specks(space)
+    narrow = None if floor is None else ndi.distance_transform_edt(floor.free).ravel()
     cl = skel.clearance.ravel()
     simple = nx.Graph()
     multi: set[tuple[int, int]] = set()
@@ -322,7 +334,8 @@ def bridge_doors(
         start = br[0] if comp_of[br[0]] == comp else br[1]
         if int(pix[-1]) == start:
             pix = pix[::-1]
-        return _door_on(pix, skel, space, offset=offset, max_width=max_width, solid=solid)
+        return _door_on(pix, skel, space, offset=offset, max_width=max_width, solid=solid,
+                        narrow=narrow)
 
     for root_set in nx.connected_components(tree):
         root = _hub(tree, sorted(root_set), [s.length for s in stats])
@@ -593,16 +606,26 @@ def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
 #: How far along a bridge path a doorway line may move from its place to one that parts the
 #: way (:func:`_door_on`), metres.
 SHIFT_M = 0.6
+#: A lane from a corridor's centre line reaches the door within this, metres: the corridor's
+#: half-width and the wall's thickness, with room to spare (:func:`_door_on`).
+NARROW_REACH_M = 1.5
 
 
 def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
              offset: float | None = None, max_width: float | None = None,
-             solid: npt.NDArray[np.bool_] | None = None) -> CriticalPoint | None:
+             solid: npt.NDArray[np.bool_] | None = None,
+             narrow: npt.NDArray[np.float64] | None = None) -> CriticalPoint | None:
     """A doorway line across linked space on a bridge path.
 
     At *offset* metres from the path's first pixel (its outer end), or the middle when the
-    path is shorter or *offset* is None. Where the space there is wider than *max_width* (a
-    room walked solid right up to its door), the narrowest point of the path is taken
+    path is shorter or *offset* is None. With *offset* and *narrow* (the distance transform
+    of the walked floor, flattened, pixels), the point of the path within
+    :data:`NARROW_REACH_M` of its outer end where the walked floor is narrowest is taken
+    instead, when narrower there than both at the outer end and at the offset (ties: the one
+    nearest the offset): the lanes through a door close into a passage its jambs bound, the
+    corridor's floor before it and the fan of lanes into the room beyond are wider. Where
+    the space there is wider than *max_width* (a room walked solid right up to its door),
+    the narrowest point of the path is taken
     instead: people squeeze through a door. Where the line there does not part the way
     (its nearest obstacle is a speck of unlinked cells inside the lane, so the way goes round
     it), the nearest point of the path within :data:`SHIFT_M` whose line does is taken; with
@@ -621,6 +644,17 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
     else:
         k = int(np.searchsorted(s, s[-1] / 2.0))
     k = min(max(k, 1), len(pix) - 2)
+    if narrow is not None and offset is not None:
+        near = np.flatnonzero(s <= NARROW_REACH_M / space.res)
+        near = near[(near >= 1) & (near <= len(pix) - 2)]
+        # narrower than the corridor's floor where the lane leaves it: the door, not the
+        # corridor's own floor
+        near = near[narrow[pix[near]] < narrow[pix[0]]]
+        if len(near):
+            w = narrow[pix[near]]
+            if w.min() < narrow[pix[k]]:
+                low = near[w <= w.min() + 1e-9]
+                k = int(low[np.argmin(np.abs(s[low] - s[k]))])
     if max_width is not None:
         c = skel.clearance.ravel()[pix]
         if 2.0 * c[k] > max_width:

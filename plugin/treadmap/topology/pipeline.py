@@ -153,13 +153,14 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     g = skeleton_graph(skel, space.res)
     backbone = simplify(g)
     if mode == "movement":
-        pts = bridge_doors(g, skel, space, max_width=door_width)
+        # the lanes closed into walked floor: it narrows at a door, where the door is placed
+        lanes_floor = walked_floor(space)
+        pts = bridge_doors(g, skel, space, max_width=door_width, floor=lanes_floor)
         bridged = [c.p for c in pts]
         pts += [c for c in pair_doors(g, skel, space, max_width=door_width)
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
                        for o in pts)]
         # rooms entered by several lanes through one door: one passage of walked floor
-        lanes_floor = walked_floor(space)
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
                             rooms_at=bridged, floor=lanes_floor)
         # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
