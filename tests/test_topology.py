@@ -25,7 +25,7 @@ from treadmap.topology import (
 )
 from treadmap.topology.graph import prune, refine, simplify, skeleton_graph
 from treadmap.topology.objects import find_objects
-from treadmap.topology.skeleton import Skeleton, skeleton_of
+from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import Space
 
 RES = 0.05
@@ -1061,9 +1061,11 @@ def test_a_bridge_doorway_lies_where_the_walked_floor_narrows() -> None:
     walked[5:14, 5:255] = True
     walked[14:17, 59:63] = True
     walked[17:46, 40:82] = True
-    [door] = bridge_doors(g, skel, space, max_width=1.5, floor=replace(space, free=walked))
+    [door] = bridge_doors(g, skel, space, max_width=1.5,
+                          floor_clearance=clearance_field(walked, space.res)[0])
     assert door.p == (16, 60) and door.width == deep.width
     # a floor as wide at the door as beyond it leaves the doorway where it was
     walked[14:17, 40:82] = True
+    wide = clearance_field(walked, space.res)[0]
     assert [c.p for c in bridge_doors(g, skel, space, max_width=1.5,
-                                      floor=replace(space, free=walked))] == [(19, 60)]
+                                      floor_clearance=wide)] == [(19, 60)]

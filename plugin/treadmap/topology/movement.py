@@ -186,7 +186,7 @@ def bridge_doors(
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
     max_width: float | None = None, leaves_only: bool = False,
     rooms_at: Sequence[tuple[int, int]] = (), seat_ratio: float | None = None,
-    floor: Space | None = None,
+    floor_clearance: npt.NDArray[np.float64] | None = None,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts.
 
@@ -217,10 +217,11 @@ def bridge_doors(
         Where set, a leaf off the root holding a seat (lane dwell at least *seat_ratio* times
         its median along the lanes) and spanning ``SEAT_MIN_M`` is a room however small
         (module docstring); its doorway is marked ``seated``.
-    floor : Space or None, keyword-only
-        The walked floor of *space* (:func:`treadmap.topology.walked.walked_floor`, same
-        raster). Where given, a doorway moves to where the walked floor is narrowest near
-        the bridge's corridor-side end (:func:`_door_on`).
+    floor_clearance : float array or None, keyword-only
+        The clearance (:func:`~treadmap.topology.skeleton.clearance_field`, metres) of the
+        walked floor of *space* (:func:`treadmap.topology.walked.walked_floor`, same raster).
+        Where given, a doorway moves to where the walked floor is narrowest near the
+        bridge's corridor-side end (:func:`_door_on`).
 
     Returns
     -------
@@ -272,7 +273,7 @@ def bridge_doors(
     res = space.res
     dw = _lane_dwell(space)
     solid = _without_specks(space)
-    narrow = None if floor is None else ndi.distance_transform_edt(floor.free).ravel()
+    narrow = None if floor_clearance is None else floor_clearance.ravel()
     cl = skel.clearance.ravel()
     simple = nx.Graph()
     multi: set[tuple[int, int]] = set()
@@ -618,17 +619,16 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
     """A doorway line across linked space on a bridge path.
 
     At *offset* metres from the path's first pixel (its outer end), or the middle when the
-    path is shorter or *offset* is None. With *offset* and *narrow* (the distance transform
-    of the walked floor, flattened, pixels), the point of the path within
-    :data:`NARROW_REACH_M` of its outer end where the walked floor is narrowest is taken
-    instead, when narrower there than both at the outer end and at the offset (ties: the one
-    nearest the offset): the lanes through a door close into a passage its jambs bound, the
-    corridor's floor before it and the fan of lanes into the room beyond are wider. Where
-    the space there is wider than *max_width* (a room walked solid right up to its door),
-    the narrowest point of the path is taken
-    instead: people squeeze through a door. Where the line there does not part the way
-    (its nearest obstacle is a speck of unlinked cells inside the lane, so the way goes round
-    it), the nearest point of the path within :data:`SHIFT_M` whose line does is taken; with
+    path is shorter or *offset* is None. With *offset* and *narrow* (the walked floor's
+    clearance, flattened), the point of the path within :data:`NARROW_REACH_M` of its outer
+    end where the walked floor is narrowest is taken instead, when narrower there than both
+    at the outer end and at the offset (ties: the one nearest the offset): the lanes through
+    a door close into a passage its jambs bound, the corridor's floor before it and the fan
+    of lanes into the room beyond are wider. Where the space there is wider than
+    *max_width* (a room walked solid right up to its door), the narrowest point of the path
+    is taken instead: people squeeze through a door. Where the line there does not part the
+    way (its nearest obstacle is a speck of unlinked cells inside the lane, so the way goes
+    round it), the nearest point of the path within :data:`SHIFT_M` whose line does is taken; with
     *solid* (:func:`_without_specks`) and no such point, the nearest whose line over the
     specks does (:func:`_line_at`). Failing both, the line at the place found first."""
     nx_ = space.shape[1]
@@ -650,19 +650,15 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
         # narrower than the corridor's floor where the lane leaves it: the door, not the
         # corridor's own floor
         near = near[narrow[pix[near]] < narrow[pix[0]]]
-        if len(near):
-            w = narrow[pix[near]]
-            if w.min() < narrow[pix[k]]:
-                low = near[w <= w.min() + 1e-9]
-                k = int(low[np.argmin(np.abs(s[low] - s[k]))])
+        if len(near) and narrow[pix[near]].min() < narrow[pix[k]]:
+            k = _narrowest(near, narrow[pix[near]], s, s[k])
     if max_width is not None:
         c = skel.clearance.ravel()[pix]
         if 2.0 * c[k] > max_width:
             inner = c[1:-1]
             if 2.0 * inner.min() <= max_width:
                 # the narrowest point of the way (ties: the one nearest the offset)
-                low = np.flatnonzero(inner <= inner.min() + 1e-9) + 1
-                k = int(low[np.argmin(np.abs(s[low] - s[k]))])
+                k = _narrowest(np.arange(1, len(pix) - 1), inner, s, s[k])
     first = None
     near = np.flatnonzero(np.abs(s - s[k]) <= SHIFT_M / space.res)
     near = near[(near >= 1) & (near <= len(pix) - 2)]
@@ -679,6 +675,14 @@ def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
             if _parts_the_way(space.free, cp, js, is_, kk):
                 return cp
     return first
+
+
+def _narrowest(at: npt.NDArray[np.int64], width: npt.NDArray[np.float64],
+               s: npt.NDArray[np.float64], target: float) -> int:
+    """The index of *at* (path indices, *width* at each) where *width* is least; of ties,
+    the one whose arc length *s* lies nearest *target*."""
+    low = at[width <= width.min() + 1e-9]
+    return int(low[np.argmin(np.abs(s[low] - target))])
 
 
 def _line_at(j: int, i: int, skel: Skeleton, space: Space,

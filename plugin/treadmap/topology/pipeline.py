@@ -58,7 +58,7 @@ from treadmap.topology.regions import (
     mask_polygon,
     stable_id,
 )
-from treadmap.topology.skeleton import Skeleton, skeleton_of
+from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
     segment_walked_floor,
@@ -155,7 +155,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     if mode == "movement":
         # the lanes closed into walked floor: it narrows at a door, where the door is placed
         lanes_floor = walked_floor(space)
-        pts = bridge_doors(g, skel, space, max_width=door_width, floor=lanes_floor)
+        pts = bridge_doors(g, skel, space, max_width=door_width,
+                           floor_clearance=clearance_field(lanes_floor.free, space.res)[0])
         bridged = [c.p for c in pts]
         pts += [c for c in pair_doors(g, skel, space, max_width=door_width)
                 if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5

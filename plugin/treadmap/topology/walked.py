@@ -140,7 +140,7 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
     skel = skeleton_of(floor)
     doors = bridge_doors(skeleton_graph(skel, floor.res), skel, floor, max_width=max_width,
                          leaves_only=True, rooms_at=rooms_at, seat_ratio=SEAT_RATIO,
-                         floor=floor)
+                         floor_clearance=skel.clearance)
     return _apart_from([c for c in doors if c.seated or not cross_section(floor.free, c)],
                        known, SAME_DOOR_M / floor.res)
 
