@@ -1069,3 +1069,57 @@ def test_a_bridge_doorway_lies_where_the_walked_floor_narrows() -> None:
     wide = clearance_field(walked, space.res)[0]
     assert [c.p for c in bridge_doors(g, skel, space, max_width=1.5,
                                       floor_clearance=wide)] == [(19, 60)]
+
+
+def _office_entered_seldom() -> LinkageDiagram:
+    """A corridor 18 m × 1.8 m walked all day (0.3 m cells, every edge linked), and an office
+    off it entered a few times a week: seen solidly for 1.2 m past its door (people slow
+    there), then only on every other cell for 1.8 m and 4.8 m along its desks — at walking
+    pace the sightings fall a cell apart. The links between them (3 votes) pass the diagram's
+    threshold but are weak beside the corridor's 50."""
+    seen: dict[tuple[int, int], int] = {}
+    edges: dict[tuple[int, int, int], tuple[int, bool]] = {}
+    for i in range(60):
+        for j in range(6):
+            seen[(i, j)] = 50
+            if i + 1 < 60:
+                edges[(i, j, 0)] = (50, True)
+            if j + 1 < 6:
+                edges[(i, j, 1)] = (50, True)
+    for j in range(5, 15):  # the office lane, column 30, rows 6-15 (edge from row 5 up)
+        edges[(30, j, 1)] = (3, True)
+        if j + 1 <= 9 or (j + 1) % 2 == 1:
+            seen[(30, j + 1)] = 3
+    for i in range(22, 38):  # along the desks, row 15, columns 22-38
+        edges[(i, 15, 0)] = (3, True)
+        if i % 2 == 0:
+            seen[(i, 15)] = 3
+    ix, iy, d = (np.array([k[n] for k in edges]) for n in range(3))
+    votes = np.array([v for v, _ in edges.values()], dtype=np.int64)
+    cells = np.array(list(seen), dtype=np.int32)
+    return LinkageDiagram(
+        grid=Grid(0.3), ix=ix.astype(np.int32), iy=iy.astype(np.int32), dir=d.astype(np.uint8),
+        votes=votes, persons=np.minimum(votes, 5), linked=np.array([k for _, k in edges.values()]),
+        cell_ix=cells[:, 0], cell_iy=cells[:, 1],
+        sightings=np.array(list(seen.values()), dtype=np.int64),
+        z_mean=np.full(len(seen), 1.2))
+
+
+def test_a_seldom_entered_office_seen_as_specks_is_a_room_of_its_own() -> None:
+    from treadmap.topology import build_topology, free_space_estimate, movement_space
+
+    ld = _office_entered_seldom()
+    space = movement_space(ld)
+    seen = free_space_estimate(ld, min_sightings=1, share=0.0)
+    # the specks of the lane are rejoined across their one-cell gaps (the weak links there
+    # are the strongest traffic within a metre); nothing else is added
+    assert space.rejoined is not None and int(space.rejoined.sum()) > 0
+    assert not (space.rejoined & seen.free).any()
+    assert (space.free == (seen.free | space.rejoined)).all()
+    x, y = space.to_xy(*np.nonzero(space.rejoined))
+    assert float(y.min()) > 2.9 and float(y.max()) < 4.8, (x, y)  # past the solid 1.2 m
+    # so the office is a region behind a doorway at the corridor's edge, not a spur of it
+    topo = build_topology(ld)
+    assert len(topo.regions) == 2, [(r.id, round(r.area_m2, 2)) for r in topo.regions]
+    [door] = topo.doorways
+    assert abs(door.midpoint[0] - 9.15) < 0.3 and 1.5 < door.midpoint[1] < 3.0, door.midpoint

@@ -23,6 +23,14 @@ links through walls from every busy place, more the more data there is. Before t
   never make walls.
 * **Closing** at half a cell fills the gaps between sightings inside lanes but never a whole
   cell, which is what a thin wall between two lanes looks like; walls are re-imposed after.
+
+A room people seldom enter is seen only as specks: at walking pace its few visitors are sighted
+further apart than a cell, and the links between their sightings — the Linkage Diagram's fill
+of those gaps (paper §4) — carry too few votes for the thresholded diagram. Such a lane is
+rejoined by :func:`rejoined_lanes`: the trusted links (``share`` of the strongest traffic
+within ``local_m``) bridging gaps up to ``bridge_cells`` wide may join specks to each other and
+to one piece of walked floor, never two pieces (a wall, or a doorway in a dead spot, lies
+between those: :func:`treadmap.topology.movement.gap_doors` decides).
 """
 
 from __future__ import annotations
@@ -32,10 +40,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from treadmap.errors import TopologyError
 from treadmap.model import DIR_E, LinkageDiagram
-from treadmap.topology.space import Space, closed_over
+from treadmap.topology.space import FOUR, Space, closed_over
 
 
 @dataclass(slots=True)
@@ -237,3 +247,78 @@ def free_space_estimate(
     space = _space_of(layers, ld, free)
     space.links = _lattice(walked, e_tr, n_tr, np.zeros_like(walked)) & ~wall_lat
     return space
+
+
+def rejoined_lanes(seen: Space, bridged: Space, *, min_area_m2: float) -> npt.NDArray[np.bool_]:
+    """Pixels of *bridged* that rejoin specks of *seen* (see the module docstring).
+
+    Parameters
+    ----------
+    seen : Space
+        Free space without bridges (:func:`free_space_estimate`, ``bridge_cells=0``).
+    bridged : Space
+        The same diagram's estimate with bridges (``bridge_cells`` > 0), on the same raster.
+    min_area_m2 : float, keyword-only
+        A 4-connected piece of *seen* this large is walked floor; smaller ones are specks.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        The pixels free in *bridged* but not in *seen* whose 8-connected group touches a
+        speck, where the groups and the specks they join hang off exactly one piece of walked
+        floor: an island of specks stays out, and so do the groups of a chain of specks
+        between two pieces.
+
+    Examples
+    --------
+    A corridor, a lane broken into two specks a pixel apart beyond it, and a speck between
+    two corridors: the bridges of the lane are kept, the one joining the corridors is not.
+
+    >>> import numpy as np
+    >>> free = np.zeros((12, 20), dtype=bool)
+    >>> free[0:3, :] = True                  # corridor 1
+    >>> free[9:12, :] = True                 # corridor 2
+    >>> free[4:6, 3] = free[7, 3] = True     # lane specks
+    >>> free[6, 15] = True                   # speck between the corridors
+    >>> wide = free.copy()
+    >>> wide[3, 3] = wide[6, 3] = True       # bridges of the lane
+    >>> wide[3:6, 15] = wide[7:9, 15] = True  # bridges from corridor to corridor
+    >>> out = rejoined_lanes(Space(free=free, res=0.15), Space(free=wide, res=0.15),
+    ...                      min_area_m2=0.5)
+    >>> np.argwhere(out).tolist()
+    [[3, 3], [6, 3]]
+    """
+    if seen.free.shape != bridged.free.shape:
+        raise TopologyError(
+            f"rejoined_lanes: rasters differ ({seen.free.shape} vs {bridged.free.shape})")
+    added = bridged.free & ~seen.free
+    if not added.any():
+        return added
+    pieces, _ = ndi.label(seen.free, structure=FOUR)
+    walked = np.bincount(pieces.ravel()) * seen.res ** 2 >= min_area_m2
+    walked[0] = False
+    groups, n = ndi.label(added, structure=np.ones((3, 3), dtype=bool))
+    # (group, piece) for every group pixel 4-adjacent to a piece's pixel
+    found = [np.zeros((2, 0), dtype=np.int64)]
+    for g, q in ((groups[:, 1:], pieces[:, :-1]), (groups[:, :-1], pieces[:, 1:]),
+                 (groups[1:, :], pieces[:-1, :]), (groups[:-1, :], pieces[1:, :])):
+        at = (g > 0) & (q > 0)
+        found.append(np.stack([g[at], q[at]]).astype(np.int64))
+    pairs = np.unique(np.hstack(found), axis=1)
+    # groups and the specks they join as one graph (walked floor left out): a group is kept
+    # when its part of that graph touches exactly one piece of walked floor (none: an island
+    # of specks; two: a chain of specks across a wall)
+    n_pieces = len(walked)
+    on_walked = walked[pairs[1]]
+    sp = pairs[:, ~on_walked]
+    graph = coo_matrix((np.ones(sp.shape[1]), (sp[0] + n_pieces, sp[1])),
+                       shape=(n_pieces + n + 1, n_pieces + n + 1))
+    _, comp = connected_components(graph, directed=False)
+    touched = np.unique(np.stack([comp[pairs[0][on_walked] + n_pieces], pairs[1][on_walked]]),
+                        axis=1)
+    walked_in = np.bincount(touched[0], minlength=int(comp.max()) + 1)
+    touches_speck = np.zeros(n + 1, dtype=bool)
+    touches_speck[sp[0]] = True
+    keep = touches_speck & (walked_in[comp[n_pieces:]] == 1)
+    keep[0] = False
+    return np.asarray(keep[groups], dtype=bool)

@@ -74,7 +74,7 @@ goes round) moves along the path, up to ``SHIFT_M``, to one that does.
 from __future__ import annotations
 
 from collections.abc import Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import networkx as nx
 import numpy as np
@@ -85,7 +85,7 @@ from scipy.spatial import cKDTree
 from treadmap.model import LinkageDiagram
 from treadmap.topology.critical import CriticalPoint, _second_obstacle, line_pixels
 from treadmap.topology.graph import refine
-from treadmap.topology.linked import free_space_estimate
+from treadmap.topology.linked import free_space_estimate, rejoined_lanes
 from treadmap.topology.skeleton import Skeleton
 from treadmap.topology.space import FOUR, Space, box_extent
 
@@ -830,6 +830,49 @@ def gap_doors(
 #: wing of rooms off a corridor spans more.
 ROOM_PIECE_M = 10.0
 
+#: A doorway line within this of rejoined floor (metres, city-block) was not seen to narrow
+#: there.
+REJOINED_REACH_M = 0.45
+
+
+def near_rejoined(space: Space) -> npt.NDArray[np.bool_] | None:
+    """Pixels within ``REJOINED_REACH_M`` of *space*'s rejoined floor (None without any).
+
+    Rejoined floor is inferred from links across a seldom-walked lane's gaps
+    (:func:`movement_space`), so its outline is where the inference stopped, not where people
+    squeezed through: a narrowing there is no evidence of a door.
+    """
+    if space.rejoined is None or not space.rejoined.any():
+        return None
+    # city-block distance: along the raster's rows and columns, as the lanes' pixels join
+    steps = ndi.distance_transform_cdt(~space.rejoined, metric="taxicab")
+    return np.asarray(steps * space.res <= REJOINED_REACH_M + 1e-9, dtype=bool)
+
+
+def seen_narrowings(space: Space, doors: Sequence[CriticalPoint]) -> list[CriticalPoint]:
+    """*doors* whose line touches no rejoined floor (:func:`near_rejoined`), and those a wall
+    crossing or a seat confirms, in their order.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from treadmap.topology.critical import CriticalPoint
+    >>> free = np.ones((10, 40), dtype=bool)
+    >>> rejoined = np.zeros_like(free)
+    >>> rejoined[4:6, 30:34] = True
+    >>> space = Space(free=free, res=0.15, rejoined=rejoined)
+    >>> def door(i, **kw):
+    ...     return CriticalPoint(p=(5, i), q1=(0, i), q2=(9, i), clearance=0.7, width=1.4,
+    ...                          prominence=0.0, edge=(-1, -1, -1), **kw)
+    >>> [c.p for c in seen_narrowings(space, [door(10), door(28), door(29, walled=True)])]
+    [(5, 10), (5, 29)]
+    """
+    near = near_rejoined(space)
+    if near is None:
+        return list(doors)
+    return [c for c in doors
+            if c.walled or c.seated or not (near[c.p] or near[c.q1] or near[c.q2])]
+
 
 def outside_room_pieces(space: Space, doors: list[CriticalPoint], *,
                         max_extent: float = ROOM_PIECE_M) -> list[CriticalPoint]:
@@ -1166,6 +1209,16 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
     return out
 
 
+#: Trusted links rejoining a seldom-walked lane (:func:`~treadmap.topology.linked.rejoined_lanes`)
+#: carry at least this share of the strongest traffic within a metre, and bridge gaps this many
+#: cells wide (a walker sighted every second at 1.2 m/s leaves gaps of a cell or two).
+REJOIN_SHARE = 0.3
+REJOIN_CELLS = 1
+#: A piece of seen space this large (m²) is walked floor, smaller ones are specks (the speck
+#: filter's default room area, ``min_room_area``).
+WALKED_PIECE_M2 = 1.0
+
+
 def movement_space(ld: LinkageDiagram, *, min_sightings: int = 1, share: float = 0.0) -> Space:
     """Free space for movement mode: every seen cell and every linked edge (paper Fig. 8).
 
@@ -1177,5 +1230,18 @@ def movement_space(ld: LinkageDiagram, *, min_sightings: int = 1, share: float =
     :func:`~treadmap.topology.linked.free_space_estimate` (repeated sightings, locally strong
     links) were a defence against reflections linked out and back; on cleaned sightings they
     only erase the seldom-walked lanes into rooms, i.e. the rooms themselves.
+
+    A room seldom entered is seen as specks of a broken lane; the trusted links across its gaps
+    rejoin them (:func:`~treadmap.topology.linked.rejoined_lanes`; ``REJOIN_SHARE``,
+    ``REJOIN_CELLS``), and those pixels are the space's ``rejoined`` layer, where no doorway
+    is placed (:func:`seen_narrowings`). On the 14 dev plans (seeds 1 / 2) this raised mean
+    best IoU by 0.016 / 0.010 and recall by 0.007 / 0.005 (lab_a, whose offices are entered a
+    few times a week: 0.51 to 0.64 / 0.49 to 0.55), with doorway F1 0.005 / 0.009 lower.
     """
-    return free_space_estimate(ld, min_sightings=min_sightings, share=share)
+    seen = free_space_estimate(ld, min_sightings=min_sightings, share=share)
+    bridged = free_space_estimate(ld, min_sightings=min_sightings, share=REJOIN_SHARE,
+                                  bridge_cells=REJOIN_CELLS)
+    rejoined = rejoined_lanes(seen, bridged, min_area_m2=WALKED_PIECE_M2)
+    if not rejoined.any():
+        return seen
+    return replace(seen, free=seen.free | rejoined, rejoined=rejoined)

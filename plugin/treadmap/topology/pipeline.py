@@ -46,6 +46,7 @@ from treadmap.topology.movement import (
     merge_wide_openings,
     outside_room_pieces,
     pair_doors,
+    seen_narrowings,
     sitting_places,
 )
 from treadmap.topology.objects import FoundObject, find_objects
@@ -171,6 +172,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]
+        # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
+        pts = seen_narrowings(space, pts)
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
         pts = outside_room_pieces(space, pts)
         labels, cuts = cut_regions(space, pts)

@@ -44,6 +44,10 @@ class Space:
     links : bool array or None
         Pixels crossed by trusted links (movement mode): how people got between seen places,
         e.g. through a doorway in a dead spot.
+    rejoined : bool array or None
+        Pixels free only because trusted links rejoin a seldom-walked lane across its gaps
+        (movement mode, :func:`treadmap.topology.linked.rejoined_lanes`): inferred floor, where
+        no narrowing was seen.
     """
 
     free: BoolArray
@@ -55,6 +59,7 @@ class Space:
     z: FloatArray | None = None
     observed: BoolArray | None = None
     links: BoolArray | None = None
+    rejoined: BoolArray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

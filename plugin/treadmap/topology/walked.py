@@ -44,7 +44,7 @@ from treadmap.config import TopologySettings
 from treadmap.errors import TopologyError
 from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.graph import skeleton_graph
-from treadmap.topology.movement import SEAT_RATIO, bridge_doors
+from treadmap.topology.movement import SEAT_RATIO, bridge_doors, near_rejoined
 from treadmap.topology.regions import Cut, Partition, line_flow
 from treadmap.topology.skeleton import skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
@@ -421,6 +421,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     known = [part.cuts[k].point.p for k in part.doors]
     limit = SAME_DOOR_M / space.res
     beside = _objects(walked.passable.free, space.res, max_extent=1.5 * min_extent)
+    inferred = near_rejoined(space)
     lines = np.zeros(space.shape, dtype=bool)
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
@@ -431,6 +432,8 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
             continue  # wider than a door, or a passage beside a table
         if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in known):
             continue
+        if inferred is not None and (inferred[cp.p] or inferred[cp.q1] or inferred[cp.q2]):
+            continue  # on floor rejoined from links, where no narrowing was seen
         rr, cc = line_pixels(cp, space.shape)
         lines[rr, cc] = True
         found.append(cp)
