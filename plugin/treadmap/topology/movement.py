@@ -55,7 +55,8 @@ joins them where trusted links cross the gap, and a piece no larger than a room 
 
 Two regions touching along more than a door's width are one room split at a branching of its
 lanes (:func:`merge_wide_openings`). Free space for all this is :func:`movement_space`: every
-seen cell and every linked edge of the (reflection-free) Linkage Diagram.
+seen cell and every linked edge of the (reflection-free) Linkage Diagram, and the lanes of
+rooms seldom entered rejoined across their gaps.
 
 The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
@@ -1212,7 +1213,7 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
 #: Trusted links rejoining a seldom-walked lane (:func:`~treadmap.topology.linked.rejoined_lanes`)
 #: carry at least this share of the strongest traffic within a metre, and bridge gaps this many
 #: cells wide (a walker sighted every second at 1.2 m/s leaves gaps of a cell or two).
-REJOIN_SHARE = 0.3
+REJOIN_SHARE = 0.5
 REJOIN_CELLS = 1
 #: A piece of seen space this large (m²) is walked floor, smaller ones are specks (the speck
 #: filter's default room area, ``min_room_area``).
@@ -1235,8 +1236,11 @@ def movement_space(ld: LinkageDiagram, *, min_sightings: int = 1, share: float =
     rejoin them (:func:`~treadmap.topology.linked.rejoined_lanes`; ``REJOIN_SHARE``,
     ``REJOIN_CELLS``), and those pixels are the space's ``rejoined`` layer, where no doorway
     is placed (:func:`seen_narrowings`). On the 14 dev plans (seeds 1 / 2) this raised mean
-    best IoU by 0.016 / 0.010 and recall by 0.007 / 0.005 (lab_a, whose offices are entered a
-    few times a week: 0.51 to 0.64 / 0.49 to 0.55), with doorway F1 0.005 / 0.009 lower.
+    best IoU from 0.690 to 0.708 / 0.692 to 0.702 and recall by 0.008 / 0.006 (lab_a, whose
+    offices are entered a few times a week: 0.51 to 0.62 / 0.49 to 0.55); doorway F1 moved
+    +0.010 / -0.004. Half the local traffic (``REJOIN_SHARE``) did better than 0.3 (doorway F1
+    0.493 / 0.490) and no worse than 0.6; bridging two cells did worse (mean best IoU 0.702 /
+    0.701).
     """
     seen = free_space_estimate(ld, min_sightings=min_sightings, share=share)
     bridged = free_space_estimate(ld, min_sightings=min_sightings, share=REJOIN_SHARE,
