@@ -119,6 +119,22 @@ def _refresh(s: Settings, *, door_ab: bool, table: tuple[float, float]) -> pipel
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("site", [100, 200, 500])
+def test_the_topology_resolves_the_scenario_building(tmp_path: Path, site: int) -> None:
+    """One two-day epoch of the building as built gives its three rooms, three doors and the
+    table, at sites where the topology stage does so (the drift test skips at the others).
+
+    At site 100 rooms A and B hold about equal lanes (48 and 42 m) and the walked corridor is
+    short: which of them roots the bridge tree turns on a metre of lane, and rooted at A, door
+    B–C is not found (:func:`treadmap.topology.movement._hubs`)."""
+    s = load_settings(None, env={}, state=tmp_path / "state")
+    _ingest_days(s, tmp_path, office(door_ab=True, table=TABLE), [1, 2], site=site)
+    result = pipeline.refresh(s, epoch_days=2, publish=False)
+    topo = pipeline.load_topology(s, result.epoch)
+    assert _resolves_building(topo, door_ab=True, table=TABLE) == []
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("site", [100, 300])
 def test_close_a_doorway_then_move_a_table(tmp_path: Path, site: int) -> None:
     """Two staffs (desks, entrance, dead spots and days all drawn from *site*)."""

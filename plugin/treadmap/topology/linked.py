@@ -30,7 +30,11 @@ of those gaps (paper §4) — carry too few votes for the thresholded diagram. S
 rejoined by :func:`rejoined_lanes`: the trusted links (``share`` of the strongest traffic
 within ``local_m``) bridging gaps up to ``bridge_cells`` wide may join specks to each other and
 to one piece of walked floor, never two pieces (a wall, or a doorway in a dead spot, lies
-between those: :func:`treadmap.topology.movement.gap_doors` decides).
+between those: :func:`treadmap.topology.movement.gap_doors` decides), nor two places of one
+piece further apart along it than ``SHORTCUT_M``: such a chain closes a loop of rooms through
+a doorway in a dead spot, where the doorways of the loop are to be found
+(:func:`treadmap.topology.movement.pair_doors`), while a lane of one room — walked through it,
+or beside a lane of the walked floor — meets the floor at places a few metres apart.
 """
 
 from __future__ import annotations
@@ -249,6 +253,15 @@ def free_space_estimate(
     return space
 
 
+#: Contacts of rejoined specks with one piece of walked floor further apart than this along the
+#: piece (metres) are a shortcut through a doorway in a dead spot, not a lane of one room
+#: (:func:`rejoined_lanes`). Six rooms' extent: on the 14 dev plans (seeds 1 / 2) 1.5 m cost
+#: recall 0.011 / 0.005 and mean best IoU against no limit (lanes beside a walked lane meet it
+#: 2–5 m apart), 12 m none; the drift scenario's two rooms and corridor close a loop of about
+#: 19 m, and 20 m lost its rooms.
+SHORTCUT_M = 12.0
+
+
 def rejoined_lanes(seen: Space, bridged: Space, *, min_area_m2: float) -> npt.NDArray[np.bool_]:
     """Pixels of *bridged* that rejoin specks of *seen* (see the module docstring).
 
@@ -265,9 +278,10 @@ def rejoined_lanes(seen: Space, bridged: Space, *, min_area_m2: float) -> npt.ND
     -------
     numpy.ndarray of bool
         The pixels free in *bridged* but not in *seen* whose 8-connected group touches a
-        speck, where the groups and the specks they join hang off exactly one piece of walked
-        floor: an island of specks stays out, and so do the groups of a chain of specks
-        between two pieces.
+        speck, where the groups and the specks they join meet walked floor on one piece, at
+        places within ``SHORTCUT_M`` of each other along it: an island of specks stays out,
+        and so do the groups of a chain of specks between two pieces, or between two places
+        far apart on one (a shortcut through a doorway in a dead spot).
 
     Examples
     --------
@@ -287,6 +301,15 @@ def rejoined_lanes(seen: Space, bridged: Space, *, min_area_m2: float) -> npt.ND
     ...                      min_area_m2=0.5)
     >>> np.argwhere(out).tolist()
     [[3, 3], [6, 3]]
+
+    Joined at their far end (metre pixels), the corridors are one piece, but 15 m apart along
+    it at the speck: a chain across there is a shortcut, and stays out.
+
+    >>> free[:, 19] = wide[:, 19] = True
+    >>> out = rejoined_lanes(Space(free=free, res=1.0), Space(free=wide, res=1.0),
+    ...                      min_area_m2=3.0)
+    >>> np.argwhere(out).tolist()
+    [[3, 3], [6, 3]]
     """
     if seen.free.shape != bridged.free.shape:
         raise TopologyError(
@@ -297,28 +320,52 @@ def rejoined_lanes(seen: Space, bridged: Space, *, min_area_m2: float) -> npt.ND
     pieces, _ = ndi.label(seen.free, structure=FOUR)
     walked = np.bincount(pieces.ravel()) * seen.res ** 2 >= min_area_m2
     walked[0] = False
-    groups, n = ndi.label(added, structure=np.ones((3, 3), dtype=bool))
-    # (group, piece) for every group pixel 4-adjacent to a piece's pixel
-    found = [np.zeros((2, 0), dtype=np.int64)]
-    for g, q in ((groups[:, 1:], pieces[:, :-1]), (groups[:, :-1], pieces[:, 1:]),
-                 (groups[1:, :], pieces[:-1, :]), (groups[:-1, :], pieces[1:, :])):
-        at = (g > 0) & (q > 0)
-        found.append(np.stack([g[at], q[at]]).astype(np.int64))
-    pairs = np.unique(np.hstack(found), axis=1)
+    eight = np.ones((3, 3), dtype=bool)
+    groups, n = ndi.label(added, structure=eight)
+    # (group, piece, piece pixel) for every piece pixel 4-adjacent to a group's pixel
+    ny, nx_ = groups.shape
+    padded = np.pad(groups, 1)
+    grp, pcs, px = [], [], []
+    for dj, di in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        beside = padded[1 + dj:1 + dj + ny, 1 + di:1 + di + nx_]
+        at = np.flatnonzero((beside > 0) & (pieces > 0))
+        grp.append(beside.ravel()[at])
+        pcs.append(pieces.ravel()[at])
+        px.append(at)
+    g_of, p_of, px_of = (np.concatenate(a).astype(np.int64) for a in (grp, pcs, px))
     # groups and the specks they join as one graph (walked floor left out): a group is kept
-    # when its part of that graph touches exactly one piece of walked floor (none: an island
-    # of specks; two: a chain of specks across a wall)
+    # when its part of that graph meets walked floor on one piece only (no piece: an island of
+    # specks; two: a chain of specks across a wall) and there at one place — contacts further
+    # apart along the piece's floor than SHORTCUT_M are a shortcut through a doorway in a dead
+    # spot, not a lane hanging off its end
     n_pieces = len(walked)
-    on_walked = walked[pairs[1]]
-    sp = pairs[:, ~on_walked]
-    graph = coo_matrix((np.ones(sp.shape[1]), (sp[0] + n_pieces, sp[1])),
+    on_walked = walked[p_of]
+    graph = coo_matrix((np.ones(int((~on_walked).sum())),
+                        (g_of[~on_walked] + n_pieces, p_of[~on_walked])),
                        shape=(n_pieces + n + 1, n_pieces + n + 1))
     _, comp = connected_components(graph, directed=False)
-    touched = np.unique(np.stack([comp[pairs[0][on_walked] + n_pieces], pairs[1][on_walked]]),
-                        axis=1)
-    walked_in = np.bincount(touched[0], minlength=int(comp.max()) + 1)
+    c_of = comp[g_of[on_walked] + n_pieces]
+    met = np.unique(np.stack([c_of, p_of[on_walked]]), axis=1)
+    walked_in = np.bincount(met[0], minlength=int(comp.max()) + 1)
     touches_speck = np.zeros(n + 1, dtype=bool)
-    touches_speck[sp[0]] = True
-    keep = touches_speck & (walked_in[comp[n_pieces:]] == 1)
+    touches_speck[g_of[~on_walked]] = True
+    ok = walked_in == 1
+    grow = max(1, int(round(SHORTCUT_M / 2.0 / seen.res)))
+    for c in np.flatnonzero(ok).tolist():
+        at = px_of[on_walked][c_of == c]
+        js, is_ = np.unravel_index(at, groups.shape)
+        if len(at) < 2 or max(np.ptp(js), np.ptp(is_)) <= 2:
+            continue  # one contact: a lane off the piece's end
+        box = (slice(max(int(js.min()) - grow, 0), int(js.max()) + grow + 1),
+               slice(max(int(is_.min()) - grow, 0), int(is_.max()) + grow + 1))
+        floor = pieces[box] == int(met[1][met[0] == c][0])
+        seeds = np.zeros(floor.shape, dtype=bool)
+        seeds[js - box[0].start, is_ - box[1].start] = True
+        # every contact spread SHORTCUT_M / 2 along the floor: one place if they all meet
+        near = ndi.binary_dilation(seeds, structure=FOUR, iterations=grow, mask=floor)
+        lab, _ = ndi.label(near, structure=eight)
+        if len(np.unique(lab[seeds])) > 1:
+            ok[c] = False
+    keep = touches_speck & ok[comp[n_pieces:]]
     keep[0] = False
     return np.asarray(keep[groups], dtype=bool)

@@ -28,16 +28,20 @@ lane, where this subtree and a sibling both leave within ``FORK_DEG`` of the way
 different places in one space; a room off a way is entered by a branch to the side
 (:meth:`_Fans.forks_ahead`).
 
-Each bridge tree is rooted at its centroid by lane length (:func:`_hub`): walks between rooms
+Each bridge tree is rooted at its centroid by lane length (:func:`_hubs`): walks between rooms
 pass through it, so in a building of rooms off a corridor the corridor is the root and the rooms
-hang off it on every side. In a small building the busiest room can hold most lanes and be the
-root: when every room found lies beyond one lane leaving the root that is no room itself (a
-corridor) — or the root is walked like a room (a compact box densely covered by lanes) and one
-such lane leaves it, whatever rooms open straight off it — and both root and that corridor
-span a room, the root is a room and the bridge to the corridor its doorway, placed from the
-room's end. A room walked solid (busy, or small) has
-a short skeleton but a large clearance; its size counts the space its lanes span, widened by
-their clearance.
+hang off it on every side. Where another node is nearly as central (its largest part holds at
+most ``HUB_SLACK`` more of the lanes), the root is the one of them that finds the most rooms:
+in a small building two rooms can hold about equal lanes over a short corridor, and the room
+not chosen then loses its corridor door (the corridor's pieces hang under it, no rooms
+themselves; the drift scenario's building at site 100). In a small building the busiest room
+can hold most lanes and be the root: when every room found lies beyond one lane leaving the
+root that is no room itself (a corridor) — or the root is walked like a room (a compact box
+densely covered by lanes) and one such lane leaves it, whatever rooms open straight off it —
+and both root and that corridor span a room, the root is a room and the bridge to the corridor
+its doorway, placed from the room's end. A room walked solid (busy, or small) has a short
+skeleton but a large clearance; its size counts the space its lanes span, widened by their
+clearance.
 
 A room walked in a single short lane — a small office entered to sit at its desk — spans
 less than ``min_extent`` and passes none of these tests. But people sit for hours where they
@@ -319,7 +323,6 @@ def bridge_doors(
     lanes = np.unique(np.concatenate([d["pixels"] for _, _, d in simple.edges(data=True)]))
     dwell_per_m = float(dw[lanes].sum()) / max(total_len, 1e-9)
     seat = float("inf") if seat_ratio is None else seat_ratio * float(np.median(dw[lanes]))
-    out: list[CriticalPoint | None] = []
 
     def with_bridge(side: _Side, br: tuple[int, int]) -> _Side:
         # *side* and the lane of bridge *br*
@@ -339,8 +342,9 @@ def bridge_doors(
         return _door_on(pix, skel, space, offset=offset, max_width=max_width, solid=solid,
                         narrow=narrow)
 
-    for root_set in nx.connected_components(tree):
-        root = _hub(tree, sorted(root_set), [s.length for s in stats])
+    def from_root(root: int) -> list[CriticalPoint]:
+        # the doorways of one bridge tree rooted at *root*
+        out: list[CriticalPoint | None] = []
         order = list(nx.dfs_postorder_nodes(tree, source=root))
         parent = {root: -1}
         for a, b in nx.dfs_edges(tree, source=root):
@@ -443,7 +447,19 @@ def bridge_doors(
                 cp = door_from(br, root)
                 if cp is not None:
                     out.append(cp)
-    found = [c for c in out if c is not None]
+        return [c for c in out if c is not None]
+
+    found: list[CriticalPoint] = []
+    for root_set in nx.connected_components(tree):
+        # of the near-centroids (:func:`_hubs`), the root that explains the most rooms: in a
+        # small building two rooms can hold about equal lanes, and the corridor then hangs
+        # under the one not chosen
+        best: list[CriticalPoint] = []
+        for k, root in enumerate(_hubs(tree, sorted(root_set), [s.length for s in stats])):
+            doors = from_root(root)
+            if k == 0 or len(doors) > len(best):
+                best = doors
+        found += best
     found.sort(key=lambda c: c.p)
     return found
 
@@ -577,12 +593,38 @@ class _Fans:
         return any(self.single_lane(c) for c in self._children(self.parent[n]) if c != n)
 
 
-def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
-    """The centroid of a bridge tree by lane length: the component whose removal leaves no
-    part with more than half of the lanes. Walks between rooms pass through it — the corridors
-    — so rooms hang off it on every side (ties: the longer lanes, then the lower index)."""
+#: A node of a bridge tree whose largest part holds at most this share of the lanes more than
+#: the centroid's is a near-centroid, a candidate root (:func:`_hubs`). The drift scenario's
+#: rooms differ by 0.012 of the lanes; on the 14 dev plans 0.02, 0.05 and 0.1 are within 0.004
+#: of the centroid alone on every figure.
+HUB_SLACK = 0.05
+
+
+def _hubs(tree: nx.Graph, nodes: list[int], weight: list[float]) -> list[int]:
+    """The centroid of a bridge tree by lane length, then the near-centroids.
+
+    The centroid is the component whose removal leaves no part with more than half of the
+    lanes. Walks between rooms pass through it — the corridors — so rooms hang off it on every
+    side (ties: the longer lanes, then the lower index). Where two rooms hold about equal lanes
+    and the corridor between is short (a small building), a metre of lane decides which is
+    the centroid; every node whose largest part exceeds the centroid's by at most
+    ``HUB_SLACK`` of all lanes follows, best first.
+
+    Examples
+    --------
+    Two rooms of about equal lanes, a short corridor under the second:
+
+    >>> import networkx as nx
+    >>> tree = nx.Graph()
+    >>> tree.add_edge(0, 1, length=1.0)
+    >>> tree.add_edge(1, 2, length=1.0)
+    >>> _hubs(tree, [0, 1, 2], [47.7, 42.3, 7.4])
+    [1, 0]
+    >>> _hubs(tree, [0, 1, 2], [30.0, 42.3, 7.4])
+    [1]
+    """
     if len(nodes) == 1:
-        return nodes[0]
+        return nodes[:1]
     start = nodes[0]
     order = list(nx.dfs_postorder_nodes(tree, source=start))
     parent = {start: -1}
@@ -602,7 +644,9 @@ def _hub(tree: nx.Graph, nodes: list[int], weight: list[float]) -> int:
             parts.append(total - below[n])
         return max(parts, default=0.0)
 
-    return min(nodes, key=lambda n: (largest_part(n), -weight[n], n))
+    ranked = sorted(nodes, key=lambda n: (largest_part(n), -weight[n], n))
+    cap = largest_part(ranked[0]) + HUB_SLACK * total
+    return [n for n in ranked if largest_part(n) <= cap]
 
 
 #: How far along a bridge path a doorway line may move from its place to one that parts the
