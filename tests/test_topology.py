@@ -1071,6 +1071,38 @@ def test_a_bridge_doorway_lies_where_the_walked_floor_narrows() -> None:
                                       floor_clearance=wide)] == [(19, 60)]
 
 
+def _forking_lane(fork: int, room: int) -> Space:
+    """A corridor of two lanes with crossings (18 m, rows 1-8) and a room off it: its lane
+    forks at row *fork*, to the side (3 m) and on into the room's lanes from row *room*."""
+    free = np.zeros((room + 24, 130), dtype=bool)
+    free[1:3, 5:125] = free[6:8, 5:125] = True
+    for c in range(5, 125, 12):
+        free[1:8, c:c + 2] = True
+    free[8:room, 60:62] = True
+    free[fork:fork + 2, 62:82] = True
+    for k in range(room, room + 19, 6):
+        free[k:k + 2, 44:80] = True
+    for c in range(44, 80, 11):
+        free[room:room + 19, c:c + 2] = True
+    return Space(free=free, res=0.15, dwell=free.astype(np.float64))
+
+
+def test_a_lane_forking_just_inside_a_door_gives_one_doorway() -> None:
+    from treadmap.topology.movement import NESTED_DOOR_M, bridge_doors
+
+    def doors(space: Space) -> list[tuple[int, int]]:
+        skel = skeleton_of(space)
+        return [c.p for c in bridge_doors(skeleton_graph(skel, space.res), skel, space,
+                                          max_width=1.5)]
+
+    # forking 0.9 m past the door, the way in and the way on both cut off a room: the door
+    # is found twice, 1.05 m apart, and the outer line stays
+    assert doors(_forking_lane(13, 22)) == [(11, 60)]
+    # forking 1.8 m in, a room lies beyond a room
+    outer, inner = doors(_forking_lane(20, 30))
+    assert (inner[0] - outer[0]) * 0.15 > NESTED_DOOR_M
+
+
 def _office_entered_seldom() -> LinkageDiagram:
     """A corridor 18 m × 1.8 m walked all day (0.3 m cells, every edge linked), and an office
     off it entered a few times a week: seen solidly for 1.2 m past its door (people slow

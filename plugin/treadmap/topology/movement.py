@@ -62,6 +62,12 @@ lanes (:func:`merge_wide_openings`). Free space for all this is :func:`movement_
 seen cell and every linked edge of the (reflection-free) Linkage Diagram, and the lanes of
 rooms seldom entered rejoined across their gaps.
 
+A lane through a door may fork just inside it — to the side, and on into the room — so that
+the bridge of the way in and the bridge on beyond the fork both cut off a room. A doorway
+nearer than ``NESTED_DOOR_M`` to the doorway of the room around it is that door again, and only
+the outer one stays (seeds 1 / 2 of the dev plans: recall +0.013 / +0.008, doorway F1 +0.014 /
++0.008, mean best IoU +0.013 / +0.004; precision −0.001 / −0.002, adjacency F1 0 / −0.003).
+
 The doorway is placed on the bridge path ``door_offset`` (1 m, half a corridor) from the
 junction on the corridor side — where a lane leaves the corridor's centre line — or midway when
 the path is shorter, with a line across linked space there. Given the walked floor (the lanes
@@ -421,6 +427,12 @@ def bridge_doors(
                 cp = door_from(br, parent[node], None if seated else door_offset)
                 if cp is not None:
                     cp.seated = seated
+                    # a room's doorway just inside this one is this door again
+                    for k in nested:
+                        o = out[k]
+                        if o is not None and np.hypot(o.p[0] - cp.p[0], o.p[1] - cp.p[1]) \
+                                * res < NESTED_DOOR_M:
+                            out[k] = None
                     out.append(cp)
                     cuts_in[node] = [len(out) - 1]
                     unclaimed[node], nodes_of[node], ports_of[node] = _Side(), set(), []
@@ -655,6 +667,13 @@ SHIFT_M = 0.6
 #: A lane from a corridor's centre line reaches the door within this, metres: the corridor's
 #: half-width and the wall's thickness, with room to spare (:func:`_door_on`).
 NARROW_REACH_M = 1.5
+#: A room's doorway nearer than this to the doorway of the room around it (metres) is that
+#: door again: the lane through one door forks just inside it, to the side and on into the
+#: room, and both bridges of the fork's way in cut off a room (:func:`bridge_doors`; the outer
+#: doorway stays). On the 14 dev plans (seeds 1 / 2) 1.0, 1.25, 1.5 and 2.0 m raised recall
+#: by 0.011-0.015 / 0.007-0.014 and doorway F1 by 0.010-0.014 / 0.007-0.010; from 1.5 m on,
+#: adjacency F1 fell by up to 0.035.
+NESTED_DOOR_M = 1.25
 
 
 def _door_on(pix: npt.NDArray[np.int64], skel: Skeleton, space: Space, *,
