@@ -40,6 +40,7 @@ from treadmap.model import (
 from treadmap.topology.critical import CriticalPoint, critical_points, dedupe, line_pixels
 from treadmap.topology.graph import simplify, skeleton_graph
 from treadmap.topology.movement import (
+    NESTED_DOOR_M,
     SEAT_ROOM_M2,
     bridge_doors,
     gap_doors,
@@ -62,6 +63,7 @@ from treadmap.topology.regions import (
 from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
+    apart_from,
     segment_walked_floor,
     split_at_walked_doors,
     walked_doors,
@@ -159,9 +161,10 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         pts = bridge_doors(g, skel, space, max_width=door_width,
                            floor_clearance=clearance_field(lanes_floor.free, space.res)[0])
         bridged = [c.p for c in pts]
-        pts += [c for c in pair_doors(g, skel, space, max_width=door_width)
-                if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) * space.res > 0.5
-                       for o in pts)]
+        # a pair's doorway this near a bridge's is that door again (seeds 1 / 2: doorway F1
+        # +0.007 / +0.012 against 0.5 m)
+        pts += apart_from(pair_doors(g, skel, space, max_width=door_width), pts,
+                          NESTED_DOOR_M / space.res)
         # rooms entered by several lanes through one door: one passage of walked floor
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
                             rooms_at=bridged, floor=lanes_floor)

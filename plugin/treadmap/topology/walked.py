@@ -141,7 +141,7 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
     doors = bridge_doors(skeleton_graph(skel, floor.res), skel, floor, max_width=max_width,
                          leaves_only=True, rooms_at=rooms_at, seat_ratio=SEAT_RATIO,
                          floor_clearance=skel.clearance)
-    return _apart_from([c for c in doors if c.seated or not cross_section(floor.free, c)],
+    return apart_from([c for c in doors if c.seated or not cross_section(floor.free, c)],
                        known, SAME_DOOR_M / floor.res)
 
 
@@ -156,10 +156,20 @@ def _near(found: Sequence[CriticalPoint], known: Sequence[CriticalPoint],
     return [bool(d <= limit) for d in dist]
 
 
-def _apart_from(found: list[CriticalPoint], known: Sequence[CriticalPoint],
-                limit: float) -> list[CriticalPoint]:
+def apart_from(found: list[CriticalPoint], known: Sequence[CriticalPoint],
+               limit: float) -> list[CriticalPoint]:
     """The doorways of *found* farther than *limit* pixels from every one in *known* (nearer,
-    they are the same door found again), in their order."""
+    they are the same door found again), in their order.
+
+    Examples
+    --------
+    >>> from treadmap.topology.critical import CriticalPoint
+    >>> def line(j, i):
+    ...     return CriticalPoint(p=(j, i), q1=(j, i - 3), q2=(j, i + 3), clearance=0.45,
+    ...                          width=0.9, prominence=0.0, edge=(-1, -1, -1))
+    >>> [c.p for c in apart_from([line(10, 17), line(10, 30)], [line(10, 10)], 8.0)]
+    [(10, 30)]
+    """
     return [c for c, n in zip(found, _near(found, known, limit), strict=True) if not n]
 
 
@@ -286,7 +296,7 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     limit = SAME_DOOR_M / space.res
     if crossings is None:
         crossings = wall_crossings(space, max_width=max_width, floor=floor)
-    found = _apart_from(list(crossings), known, limit)
+    found = apart_from(list(crossings), known, limit)
     out: list[CriticalPoint] = []
     for c in found:
         if all(np.hypot(c.p[0] - o.p[0], c.p[1] - o.p[1]) > limit for o in out):
