@@ -462,12 +462,13 @@ def bridge_doors(
         return [c for c in out if c is not None]
 
     found: list[CriticalPoint] = []
+    lane_length = [s.length for s in stats]
     for root_set in nx.connected_components(tree):
         # of the near-centroids (:func:`_hubs`), the root that explains the most rooms: in a
         # small building two rooms can hold about equal lanes, and the corridor then hangs
         # under the one not chosen
         best: list[CriticalPoint] = []
-        for k, root in enumerate(_hubs(tree, sorted(root_set), [s.length for s in stats])):
+        for k, root in enumerate(_hubs(tree, sorted(root_set), lane_length)):
             doors = from_root(root)
             if k == 0 or len(doors) > len(best):
                 best = doors
@@ -913,6 +914,12 @@ def near_rejoined(space: Space) -> npt.NDArray[np.bool_] | None:
     return np.asarray(steps * space.res <= REJOINED_REACH_M + 1e-9, dtype=bool)
 
 
+def touches_rejoined(near: npt.NDArray[np.bool_] | None, cp: CriticalPoint) -> bool:
+    """Whether doorway line *cp* (its middle or either end) lies on *near*, the pixels of
+    :func:`near_rejoined` (None: no rejoined floor)."""
+    return near is not None and bool(near[cp.p] or near[cp.q1] or near[cp.q2])
+
+
 def seen_narrowings(space: Space, doors: Sequence[CriticalPoint]) -> list[CriticalPoint]:
     """*doors* whose line touches no rejoined floor (:func:`near_rejoined`), and those a wall
     crossing or a seat confirms, in their order.
@@ -932,10 +939,7 @@ def seen_narrowings(space: Space, doors: Sequence[CriticalPoint]) -> list[Critic
     [(5, 10), (5, 29)]
     """
     near = near_rejoined(space)
-    if near is None:
-        return list(doors)
-    return [c for c in doors
-            if c.walled or c.seated or not (near[c.p] or near[c.q1] or near[c.q2])]
+    return [c for c in doors if c.walled or c.seated or not touches_rejoined(near, c)]
 
 
 def outside_room_pieces(space: Space, doors: list[CriticalPoint], *,
@@ -1298,12 +1302,13 @@ def movement_space(ld: LinkageDiagram, *, min_sightings: int = 1, share: float =
     A room seldom entered is seen as specks of a broken lane; the trusted links across its gaps
     rejoin them (:func:`~treadmap.topology.linked.rejoined_lanes`; ``REJOIN_SHARE``,
     ``REJOIN_CELLS``), and those pixels are the space's ``rejoined`` layer, where no doorway
-    is placed (:func:`seen_narrowings`). On the 14 dev plans (seeds 1 / 2) this raised mean
-    best IoU from 0.690 to 0.708 / 0.692 to 0.702 and recall by 0.008 / 0.006 (lab_a, whose
-    offices are entered a few times a week: 0.51 to 0.62 / 0.49 to 0.55); doorway F1 moved
-    +0.010 / -0.004. Half the local traffic (``REJOIN_SHARE``) did better than 0.3 (doorway F1
-    0.493 / 0.490) and no worse than 0.6; bridging two cells did worse (mean best IoU 0.702 /
-    0.701).
+    is placed (:func:`seen_narrowings`). On the 14 dev plans (seeds 1 / 2), with the shortcut
+    limit of :func:`~treadmap.topology.linked.rejoined_lanes` and the root choice of
+    :func:`_hubs`, this raised mean best IoU from 0.690 to 0.710 / 0.692 to 0.702 and recall by
+    0.006 / 0.005 (lab_a, whose offices are entered a few times a week: 0.51 to 0.62 on seed
+    1); doorway F1 moved +0.010 / -0.005. Half the local traffic (``REJOIN_SHARE``) did better
+    than 0.3 (doorway F1 0.493 / 0.490, before the shortcut limit) and no worse than 0.6;
+    bridging two cells did worse (mean best IoU 0.702 / 0.701).
     """
     seen = free_space_estimate(ld, min_sightings=min_sightings, share=share)
     bridged = free_space_estimate(ld, min_sightings=min_sightings, share=REJOIN_SHARE,

@@ -44,7 +44,12 @@ from treadmap.config import TopologySettings
 from treadmap.errors import TopologyError
 from treadmap.topology.critical import CriticalPoint, line_pixels
 from treadmap.topology.graph import skeleton_graph
-from treadmap.topology.movement import SEAT_RATIO, bridge_doors, near_rejoined
+from treadmap.topology.movement import (
+    SEAT_RATIO,
+    bridge_doors,
+    near_rejoined,
+    touches_rejoined,
+)
 from treadmap.topology.regions import Cut, Partition, line_flow
 from treadmap.topology.skeleton import skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
@@ -442,7 +447,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
             continue  # wider than a door, or a passage beside a table
         if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in known):
             continue
-        if inferred is not None and (inferred[cp.p] or inferred[cp.q1] or inferred[cp.q2]):
+        if touches_rejoined(inferred, cp):
             continue  # on floor rejoined from links, where no narrowing was seen
         rr, cc = line_pixels(cp, space.shape)
         lines[rr, cc] = True
