@@ -121,3 +121,40 @@ def test_topology_hook_adds_figures_9_to_12(tmp_path: Path) -> None:
     extra = names[3:]
     assert extra and all(p.exists() for p in paths)
     assert any("fig09" in n or "fig9" in n for n in extra)
+
+
+def test_render_input_draws_the_nightly_diagram_not_raw_votes(tmp_path: Path) -> None:
+    """``render --input`` applies the ingest rules and per-day votes, as ``refresh`` does.
+
+    Reflections (a sighting 3 m off and straight back) link through walls in raw votes; the
+    ingest rules drop them, so ``render --input FILE`` must draw what ``ingest FILE`` then
+    ``render`` draws from the archive, not the raw votes of ``treadmap votes``.
+    """
+    table = _office(seconds=900)
+    t0 = 1_767_571_200.0  # 2026-01-05 00:00 UTC
+    x = np.asarray(table.column("x")).copy()
+    y = np.asarray(table.column("y")).copy()
+    spikes = np.arange(30, table.num_rows, 37)
+    y[spikes] += 3.0  # out and back between two sightings one second apart
+    x[spikes] += 1.5
+    noisy = table.set_column(1, "t", pa.array(np.asarray(table.column("t")) + t0))
+    noisy = noisy.set_column(2, "x", pa.array(x)).set_column(3, "y", pa.array(y))
+    src = tmp_path / "noisy.parquet"
+    pq.write_table(noisy, src)
+    res = runner.invoke(app, ["--state", str(tmp_path / "unused"), "render", "--input", str(src),
+                              "--out", str(tmp_path / "f"), "--lls", "", "--no-topology"],
+                        catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    assert "reflection_spike" in res.output
+    assert not (tmp_path / "unused").exists()  # a scratch state, nothing stored
+    state = tmp_path / "state"
+    res = runner.invoke(app, ["--state", str(state), "ingest", str(src)], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["--state", str(state), "render", "--out", str(tmp_path / "g"),
+                              "--lls", "", "--no-topology"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    fig = "fig8_linkage_diagram.png"
+    assert (tmp_path / "f" / fig).read_bytes() == (tmp_path / "g" / fig).read_bytes()
+    raw = linkage.votes_of_table(noisy, grid=Grid(0.3), lt=5, ll=0.4, keep=0.6)
+    render.render(raw, tmp_path / "raw")
+    assert (tmp_path / "raw" / fig).read_bytes() != (tmp_path / "f" / fig).read_bytes()

@@ -248,6 +248,37 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
     return ld, day_files, f"{window[0]}..{window[-1]}"
 
 
+def _file_diagram(input_file: Path, settings: Settings, lls: list[float]
+                  ) -> tuple[LinkageDiagram, list[tuple[float, int]], str]:
+    """The nightly job's diagram of one sightings file, and its Figure 6 sweep.
+
+    The file is archived into a scratch state directory with *settings*' ingest rules
+    (validation, speed outliers, reflection spikes, scale), then its current epoch is built as
+    ``refresh`` builds it: per-day votes summed over the epoch window and thresholded. Raw votes
+    of the whole file (``treadmap votes``) keep reflection outliers, which link through walls.
+    """
+    import dataclasses
+    import tempfile
+
+    from treadmap.ingest import ingest_paths
+
+    with tempfile.TemporaryDirectory(prefix="treadmap-render-input-") as tmpname:
+        scratch = dataclasses.replace(settings, state=Path(tmpname))
+        report = ingest_paths(scratch, [input_file])
+        for message in report.failed_files.values():
+            raise InputError(message)
+        if report.reasons:
+            err.print(f"{input_file}: {sum(report.reasons.values())} row(s) left out by the "
+                      "ingest rules: " + ", ".join(f"{r} {n}" for r, n in
+                                                   sorted(report.reasons.items())),
+                      highlight=False)
+        if report.accepted == 0:
+            raise InputError(f"{input_file}: no valid sightings")
+        ld, day_files, window = _archive_diagram(scratch)
+        curve = _archive_sweep(day_files, lls, scratch) if lls and day_files else []
+    return ld, curve, f"{input_file} (days {window})"
+
+
 def _archive_sweep(day_files: list[Path], lls: list[float], settings: Settings
                    ) -> list[tuple[float, int]]:
     import numpy as np
@@ -292,25 +323,24 @@ def render(
     Occupancy grid linear and log (Fig. 4), max link vote vs LL (Fig. 6),
     the thresholded Linkage Diagram over the occupancy (Fig. 8), and the
     topology stage's Figures 9-12 (skip them with --no-topology).
-    Source: --input FILE, or the current epoch of the archive in the state
-    directory.
+    Source: the current epoch of the archive in the state directory, or
+    --input FILE: the file is archived into a scratch state first (the
+    ingest rules drop speed outliers and reflection spikes) and its latest
+    epoch window is voted day by day and thresholded, as `refresh` does;
+    `treadmap votes FILE` gives the raw votes instead.
 
     Example: treadmap render --input sightings.csv --out figures/
     """
     from treadmap import render as rendering
     from treadmap.cli import settings_of
-    from treadmap.linkage import settle_ll, votes_of_table
+    from treadmap.linkage import settle_ll
 
     settings = settings_of(ctx)
     lk = settings.linkage
     values = _lls(lls) if lls.strip() else []
     curve: list[tuple[float, int]] = []
     if input_file is not None:
-        table = read_input(input_file, settings)
-        ld = votes_of_table(table, grid=lk.grid, lt=lk.lt, ll=lk.ll, keep=lk.keep)
-        if values:
-            curve = _sweep(table, values, grid=lk.grid, lt=lk.lt, max_speed=None)
-        source = str(input_file)
+        ld, curve, source = _file_diagram(input_file, settings, values)
     else:
         ld, day_files, source = _archive_diagram(settings)
         if values and day_files:
