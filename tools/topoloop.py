@@ -155,6 +155,8 @@ def run_plan(args: tuple[str, int]) -> dict[str, Any]:
         dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
         hist[int(np.searchsorted(DISTANCE_BINS_M, dist))] += 1
     row["door_distance_hist"] = hist
+    row["door_counts"] = {k: [entered[k][n] for n in ("n_truth", "n_predicted", "matched")]
+                          for k in ("doorways", "doorways_1m")}
     row["losses"] = losses(truth, prediction, graded_rooms(truth, sightings))
     return row
 
@@ -184,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     print("doorways by distance to the nearest GT doorway: "
           + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
               ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], hist, strict=True)))
+    counts = np.sum([r["door_counts"]["doorways"] for r in rows], axis=0)
+    within1 = np.sum([r["door_counts"]["doorways_1m"] for r in rows], axis=0)
+    print(f"graded GT doorways {int(counts[0])}, predicted {int(counts[1])}, matched "
+          f"{int(counts[2])} within 0.5 m, {int(within1[2])} within 1 m")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0
