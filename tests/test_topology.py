@@ -953,14 +953,16 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
     from treadmap.topology.walked import wall_line_doors
 
     free = _corridor_band_with_short_visits()
-    # every way the edge can face finds the same two doorways, across the lanes at the edge
+    # every way the edge can face finds the same two doorways, across the lanes in the wall:
+    # WALL_SETBACK_M (0.3 m, 2 px) past the band's edge (its last row is 14), where people
+    # kept their half body's width off the wall's face
     for k in range(4):
         f = np.ascontiguousarray(np.rot90(free, k))
         doors = wall_line_doors(Space(free=f, res=0.15), [], max_width=1.5)
         back = sorted(_unrotate(c.p, f.shape, k) for c in doors)
         assert len(back) == 2, (k, back)
         for (j, i), col in zip(back, (40, 90), strict=True):
-            assert 14 <= j <= 16 and col <= i <= col + 1, (k, back)
+            assert j == 17 and col <= i <= col + 1, (k, back)
         assert all(abs(c.width - 0.45) < 1e-9 for c in doors), [c.width for c in doors]
     # the pipeline cuts the two visited offices off the corridor; without the wall line, the
     # short visits are spurs of it (one region)
@@ -970,7 +972,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
         (r.id, r.area_m2) for r in topo.regions]
     for d, x in zip(sorted(topo.doorways, key=lambda d: d.midpoint[0]), (6.15, 13.65),
                     strict=True):
-        assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.3) < 0.2, d.midpoint
+        assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.6) < 0.1, d.midpoint
 
 
 def _office_walked_once(band: bool) -> np.ndarray:
@@ -995,11 +997,12 @@ def test_a_doorway_a_wall_line_confirms_keeps_its_room_however_small() -> None:
 
     free = _office_walked_once(band=True)
     space = Space(free=free, res=0.15, dwell=free.astype(np.float64))
-    # the lanes' bridge finds the doorway, and the lane crosses the band's edge beside it
+    # the lanes' bridge finds the doorway, and the lane crosses the band's edge beside it (the
+    # crossing's line set back into the wall lies on the bridge doorway's row)
     skel = skeleton_of(space)
     doors = bridge_doors(skeleton_graph(skel, 0.15), skel, space, max_width=1.5)
     crossings = wall_crossings(space, max_width=1.5)
-    assert [c.p for c in doors] == [(17, 60)] and [c.p for c in crossings] == [(15, 61)]
+    assert [c.p for c in doors] == [(17, 60)] and [c.p for c in crossings] == [(17, 61)]
     assert [c.walled for c in wall_confirmed(doors, crossings, 0.15)] == [True]
     # so the office stays a room of its own, although smaller than a room's area
     topo = analyse(space, mode="movement").topology

@@ -189,6 +189,14 @@ EDGE_SHARE = 0.8
 EDGE_JAG_PX = 3
 #: The lane crossing the line reaches at least this far beyond it: into a room, not a dent.
 BEYOND_M = 1.0
+#: People keep their half body's width (about 0.25 m) off a wall's face, so the walked floor
+#: of a corridor ends that far in front of the wall; the door is in the wall, beyond the
+#: band's edge. The doorway line of a crossing is set back this far past the edge (metres).
+#: On the 14 dev plans the real doors lay a median 0.38 m past the edge along the lane
+#: (seed 1, 52 crossings within 1.5 m of one). Seeds 1 / 2, against the line at the edge:
+#: 0.15 m: doorway F1 +0.003 / -0.003; 0.3 m: +0.007 / +0.005 (mean IoU +0.001 / +0.004,
+#: adjacency F1 -0.002 / +0.005); 0.45 m: +0.009 / 0.000 (mean IoU 0.000 / +0.002).
+WALL_SETBACK_M = 0.3
 
 
 def _run_up(w: npt.NDArray[np.bool_]) -> npt.NDArray[np.int32]:
@@ -270,15 +278,17 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     sides of the lane along ``EDGE_SHARE`` of that, the lane no wider than *max_width* at the
     line and reaching ``BEYOND_M`` past it. Edges are looked for along the raster's rows and
     columns, facing all four ways (walls of most buildings run so). The doorway line runs
-    along the edge across the lane of *space* there; doorways within ``SAME_DOOR_M`` of one in
+    along the edge, set back ``WALL_SETBACK_M`` past it into the wall, across the lane of
+    *space* there; doorways within ``SAME_DOOR_M`` of one in
     *known* or of one found before (in pixel order) are the same door. *floor* is
     ``walked_floor(space)`` and *crossings* ``wall_crossings(space, ...)`` where the caller
     has them already.
 
     Examples
     --------
-    A corridor walked 1.5 m deep along its 18 m, and one lane leaving it through its edge for
-    1.5 m (no room by its own size, nobody sat): the doorway lies across the lane at the edge.
+    A corridor walked 1.5 m deep along its 18 m (rows 5-14), and one lane leaving it through
+    its edge for 1.5 m (no room by its own size, nobody sat): the doorway lies across the lane
+    0.3 m past the edge, in the wall.
 
     >>> import numpy as np
     >>> from treadmap.topology.space import Space
@@ -287,7 +297,7 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     >>> free[15:25, 60:62] = True               # a lane 1.5 m into a room
     >>> space = Space(free=free, res=0.15, dwell=free.astype(float))
     >>> [(c.p, c.q1, c.q2, round(c.width, 2)) for c in wall_line_doors(space, [], max_width=1.5)]
-    [((15, 61), (15, 59), (15, 62), 0.45)]
+    [((17, 61), (17, 59), (17, 62), 0.45)]
 
     A lane leaving a single lane (no band) or the end of the corridor (no edge beside it) is
     no doorway:
@@ -317,6 +327,7 @@ def wall_crossings(space: Space, *, max_width: float,
     res = space.res
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
+    setback = int(round(WALL_SETBACK_M / res))
     found: list[CriticalPoint] = []
     # the four ways an edge can face: rows or columns, the band before or after the line
     for transpose in (False, True):
@@ -326,11 +337,13 @@ def wall_crossings(space: Space, *, max_width: float,
             if flip:
                 w, f = w[::-1], f[::-1]
             for j0, a, b in _crossings(np.ascontiguousarray(w), res, max_px):
-                # the lane of *space* where it leaves the band: the first row from the line
-                # outwards where the lanes through the crossing are no wider than a door (the
-                # walked floor's edge is jagged: failing that, the first one inwards)
-                rows = [*range(j0, min(j0 + EDGE_JAG_PX + 1, f.shape[0])),
-                        *range(j0 - 1, max(j0 - EDGE_JAG_PX, 0) - 1, -1)]
+                # the lane of *space* in the wall: the first row from the band's edge set back
+                # by WALL_SETBACK_M outwards where the lanes through the crossing are no wider
+                # than a door (the walked floor's edge is jagged: failing that, the first one
+                # inwards)
+                back = j0 + setback
+                rows = [*range(back, min(back + EDGE_JAG_PX + 1, f.shape[0])),
+                        *range(back - 1, max(j0 - EDGE_JAG_PX, 0) - 1, -1)]
                 for j in rows:
                     cols = np.flatnonzero(f[j, a:b]) + a
                     if len(cols) == 0:
