@@ -1018,6 +1018,27 @@ def test_a_doorway_a_wall_line_confirms_keeps_its_room_however_small() -> None:
                                                            for r in topo.regions]
 
 
+def test_a_room_found_only_at_a_wall_line_stays_however_small() -> None:
+    """An office visited once, its lane leaving the corridor's band through the wall: too
+    short for a bridge room (under 2 m), nobody sat, and under a room's 1 m² beyond the line.
+    The crossing alone finds it, and the wall it passes keeps it a room of its own."""
+    from treadmap.topology.pipeline import analyse
+    from treadmap.topology.walked import wall_crossings
+
+    free = np.zeros((40, 130), dtype=bool)
+    free[5:15, 5:125] = True   # the corridor, walked solid 1.5 m deep
+    free[15:23, 60:62] = True  # the lane through the wall, 1.2 m
+    free[23:27, 58:64] = True  # where the visitor stood, 0.54 m²
+    space = Space(free=free, res=0.15, dwell=free.astype(np.float64))
+    assert all(c.walled for c in wall_crossings(space, max_width=1.5))
+    topo = analyse(space, mode="movement").topology
+    assert len(topo.regions) == 2 and len(topo.doorways) == 1, [
+        (r.id, r.area_m2) for r in topo.regions]
+    assert min(r.area_m2 for r in topo.regions) < 1.0
+    [door] = topo.doorways
+    assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.1, door
+
+
 def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:
     from treadmap.topology.walked import wall_line_doors
 

@@ -22,10 +22,10 @@ people walking along a corridor cover its floor up to its walls, so the corridor
 floor is a band with straight edges, and a lane leaving the band through its edge passes a
 wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
 continuations, :mod:`treadmap.topology.mapmode_walls`). On the 14 dev plans it adds
-+0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). Where another
-stage found the doorway there already, the crossing confirms it (:func:`wall_confirmed`): the
-room it leads into stays however small its lanes are, as a seated room does, and is not
-merged with the region across for touching it along a wide contact elsewhere
++0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). The room it
+leads into stays however small its lanes are, as a seated room does (also where another stage
+found the doorway there already and the crossing confirms it, :func:`wall_confirmed`), and is
+not merged with the region across for touching it along a wide contact elsewhere
 (:func:`~treadmap.topology.movement.merge_wide_openings`): +0.010 / +0.004 mean best IoU and
 +0.009 / +0.003 adjacency F1 together.
 """
@@ -323,7 +323,11 @@ def wall_crossings(space: Space, *, max_width: float,
                    floor: Space | None = None) -> list[CriticalPoint]:
     """Every line where a lane crosses the straight edge of a band of walked floor, sorted by
     pixel — one per crossing, the same opening possibly several times (the tests and the line
-    of :func:`wall_line_doors`, which keeps one per door)."""
+    of :func:`wall_line_doors`, which keeps one per door). Each is ``walled``: the region its
+    lane enters stays however small, as where a crossing confirms another stage's doorway
+    (:func:`wall_confirmed`). Seeds 1 / 2 against unwalled new doorways: mean IoU +0.003 /
+    +0.003, adjacency F1 +0.005 / +0.001, doorway F1 +0.001 / +0.001, recall -0.003 /
+    -0.002 (a crossing inside a room walked solid near its door keeps a sliver)."""
     res = space.res
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
@@ -367,7 +371,8 @@ def wall_crossings(space: Space, *, max_width: float,
                     pts = [(q[1], q[0]) for q in pts]
                 width = float(hi - lo + 2) * res
                 found.append(CriticalPoint(p=pts[0], q1=pts[1], q2=pts[2], clearance=width / 2,
-                                           width=width, prominence=0.0, edge=(-1, -1, -1)))
+                                           width=width, prominence=0.0, edge=(-1, -1, -1),
+                                           walled=True))
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
     return found
 
