@@ -616,7 +616,9 @@ def test_the_busiest_room_is_no_corridor_with_a_room_straight_off_it() -> None:
             # bridge puts it 1 m from A, the straight edge of C's walked floor at C's end
             assert 8.8 < y < 11.3, doors
         else:
-            assert abs(y - want[1]) < 0.5, doors
+            # on the lane between the corridor's walked floor (to y = 1.5 m) and the room's
+            # net (from 3.3 m); a wall crossing at either straight edge may hold it
+            assert 1.5 < y < 3.3, doors
 
 
 def test_a_room_seen_only_where_people_sit_is_a_region_of_its_own() -> None:
@@ -978,7 +980,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
 def _office_walked_once(band: bool) -> np.ndarray:
     """A corridor 18 m long — walked solid 1.5 m deep, or a single lane — and an office off
     it walked once: a lane 1.2 m through the wall, then 2.4 m along the desks (0.15 m px).
-    Beyond its doorway line the office holds 0.9 m² of linked space, under a room's 1 m²."""
+    Beyond its doorway line the office holds under 1 m² of linked space, a room's least area."""
     free = np.zeros((40, 130), dtype=bool)
     free[5:15, 5:125] = True
     if not band:
@@ -1006,7 +1008,7 @@ def test_a_doorway_a_wall_line_confirms_keeps_its_room_however_small() -> None:
     assert [c.walled for c in wall_confirmed(doors, crossings, 0.15)] == [True]
     # so the office stays a room of its own, although smaller than a room's area
     topo = analyse(space, mode="movement").topology
-    assert sorted(round(r.area_m2, 3) for r in topo.regions) == [0.9, 27.18], [
+    assert sorted(round(r.area_m2, 3) for r in topo.regions) == [0.945, 27.135], [
         (r.id, r.area_m2) for r in topo.regions]
     [door] = topo.doorways
     assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.2, door
@@ -1037,6 +1039,40 @@ def test_a_room_found_only_at_a_wall_line_stays_however_small() -> None:
     assert min(r.area_m2 for r in topo.regions) < 1.0
     [door] = topo.doorways
     assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.1, door
+
+
+def test_a_doorway_near_a_wall_crossing_moves_into_the_wall() -> None:
+    """A doorway placed 0.75 m into the office (where another stage read the lanes) moves to
+    the wall crossing's line 0.3 m past the band's edge; one farther than a metre, or one whose
+    crossing does not part the lanes (a second lane beside it), keeps its line; of two doorways
+    near one crossing only the nearer moves."""
+    from treadmap.topology.critical import CriticalPoint
+    from treadmap.topology.walked import wall_confirmed, wall_crossings
+
+    def door(j: int) -> CriticalPoint:
+        return CriticalPoint(p=(j, 60), q1=(j, 59), q2=(j, 62), clearance=0.22, width=0.45,
+                             prominence=0.0, edge=(-1, -1, -1))
+
+    free = np.zeros((40, 130), dtype=bool)
+    free[5:15, 5:125] = True   # the corridor, walked solid 1.5 m deep (rows 5-14)
+    free[15:32, 60:62] = True  # the lane through the wall into the office, 2.5 m
+    free[32:34, 52:70] = True  # along the desks
+    crossings = wall_crossings(Space(free=free, res=0.15), max_width=1.5)
+    assert [c.p for c in crossings] == [(17, 61)]
+    [moved] = wall_confirmed([door(22)], crossings, 0.15, free=free)
+    assert (moved.p, moved.q1, moved.q2, moved.walled) == ((17, 61), (17, 59), (17, 62), True)
+    [kept] = wall_confirmed([door(26)], crossings, 0.15, free=free)  # 1.35 m off
+    assert (kept.p, kept.walled) == ((26, 60), False)
+    near, far = wall_confirmed([door(19), door(22)], crossings, 0.15, free=free)
+    assert (near.p, far.p) == ((17, 61), (22, 60)) and far.walled
+    # without the lanes, or where a second lane from the corridor joins the first just past
+    # the wall, the crossing's line does not part them: the doorway keeps its own line
+    assert wall_confirmed([door(22)], crossings, 0.15)[0].p == (22, 60)
+    beside = free.copy()
+    beside[15:22, 64:66] = True
+    beside[20:22, 60:66] = True
+    [same] = wall_confirmed([door(22)], crossings, 0.15, free=beside)
+    assert (same.p, same.walled) == ((22, 60), True)
 
 
 def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:

@@ -169,9 +169,10 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
                             rooms_at=bridged, floor=lanes_floor)
         # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
-        # a doorway found there already keeps its room however small, others are new doorways
+        # a doorway found there already moves into the wall and keeps its room however small,
+        # others are new doorways
         crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
-        pts = wall_confirmed(pts, crossings, space.res)
+        pts = wall_confirmed(pts, crossings, space.res, free=space.free)
         pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]

@@ -378,15 +378,24 @@ def wall_crossings(space: Space, *, max_width: float,
 
 
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
-                   res: float) -> list[CriticalPoint]:
+                   res: float, *, free: npt.NDArray[np.bool_] | None = None
+                   ) -> list[CriticalPoint]:
     """*doors* with ``walled`` set on those within ``SAME_DOOR_M`` of a wall crossing
     (:func:`wall_crossings`; *res* is their raster's, m/px), the others as they are.
 
     A lane leaving a corridor's walked band through its straight edge passes a wall, so the
     lane beyond is a room's however little of it people walked: the region behind such a
     doorway stays, as a seated room's does, when it is smaller than a room's area (a single
-    lane 3 m into an office covers under 1 m² of linked space). Found by another stage
-    first, the doorway keeps that stage's line (placed on its own evidence).
+    lane 3 m into an office covers under 1 m² of linked space).
+
+    With *free* (the lanes the doorways cut), a doorway also moves to the line of its nearest
+    crossing: the door is in the wall (``WALL_SETBACK_M``), where another stage, reading
+    where the lanes narrow or branch, often places it up to a metre into the room. A crossing
+    moves only the doorway nearest to it (two doors of neighbouring rooms can share one), and
+    only where its line parts the lanes there (:func:`_parts_lanes`); else the doorway keeps
+    its own line. Seeds 1 / 2 against keeping every line: doorway F1 0.537 -> 0.540 /
+    0.520 -> 0.547, mean IoU 0.725 -> 0.724 / 0.716 -> 0.720, adjacency F1 0.840 / 0.815 ->
+    0.820; moving every doorway within reach instead lost mean IoU (-0.007 / -0.004).
 
     Examples
     --------
@@ -397,8 +406,50 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     >>> [c.walled for c in wall_confirmed([door(15, 60), door(15, 90)], [door(16, 61)], 0.15)]
     [True, False]
     """
-    return [replace(c, walled=True) if n else c
-            for c, n in zip(doors, _near(doors, crossings, SAME_DOOR_M / res), strict=True)]
+    limit = SAME_DOOR_M / res
+    near = _near(doors, crossings, limit)
+    out = [replace(c, walled=True) if n else c for c, n in zip(doors, near, strict=True)]
+    if free is None or not crossings or not doors:
+        return out
+    tree = cKDTree(np.asarray([c.p for c in crossings], dtype=np.float64))
+    dist, idx = tree.query(np.asarray([c.p for c in doors], dtype=np.float64))
+    nearest: dict[int, int] = {}  # crossing -> the doorway nearest to it (ties: the first)
+    for q, (d, k) in enumerate(zip(dist.tolist(), idx.tolist(), strict=True)):
+        if d <= limit and (k not in nearest or d < dist[nearest[k]]):
+            nearest[k] = q
+    for k, q in sorted(nearest.items()):
+        x = crossings[k]
+        if _parts_lanes(free, x):
+            out[q] = replace(out[q], p=x.p, q1=x.q1, q2=x.q2, width=x.width,
+                             clearance=x.clearance, walled=True)
+    return out
+
+
+def _parts_lanes(free: npt.NDArray[np.bool_], cp: CriticalPoint) -> bool:
+    """Whether the line of *cp* parts the lanes of *free* round it: cut out of a window a few
+    pixels larger than the line, the first free pixels 2-4 px off its middle on either side
+    (across the line) fall in different 4-connected pieces."""
+    rr, cc = line_pixels(cp, free.shape)
+    u = np.array([cp.q2[0] - cp.q1[0], cp.q2[1] - cp.q1[1]], dtype=np.float64)
+    u /= max(float(np.hypot(*u)), 1e-9)
+    across = np.array([-u[1], u[0]])
+    h = max(abs(cp.q1[0] - cp.q2[0]), abs(cp.q1[1] - cp.q2[1])) + 6
+    j0, i0 = max(cp.p[0] - h, 0), max(cp.p[1] - h, 0)
+    sub = free[j0:cp.p[0] + h + 1, i0:cp.p[1] + h + 1].copy()
+    inside = (rr >= j0) & (rr < j0 + sub.shape[0]) & (cc >= i0) & (cc < i0 + sub.shape[1])
+    sub[rr[inside] - j0, cc[inside] - i0] = False
+    lab, _ = ndi.label(sub, structure=FOUR)
+    pieces = []
+    for sign in (1.0, -1.0):
+        for t in (2, 3, 4):
+            j = int(round(cp.p[0] + sign * t * across[0])) - j0
+            i = int(round(cp.p[1] + sign * t * across[1])) - i0
+            if 0 <= j < sub.shape[0] and 0 <= i < sub.shape[1] and lab[j, i] > 0:
+                pieces.append(int(lab[j, i]))
+                break
+        else:
+            return False
+    return pieces[0] != pieces[1]
 
 
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
