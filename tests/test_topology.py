@@ -1043,9 +1043,9 @@ def test_a_room_found_only_at_a_wall_line_stays_however_small() -> None:
 
 def test_a_doorway_near_a_wall_crossing_moves_into_the_wall() -> None:
     """A doorway placed 0.75 m into the office (where another stage read the lanes) moves to
-    the wall crossing's line 0.3 m past the band's edge; one farther than a metre, or one whose
-    crossing does not part the lanes (a second lane beside it), keeps its line; of two doorways
-    near one crossing only the nearer moves."""
+    the wall crossing's line 0.3 m past the band's edge; one farther than a metre, one whose
+    crossing does not part the lanes (a second lane beside it) or carries less traffic keeps
+    its line; of two doorways near one crossing only the nearer moves."""
     from treadmap.topology.critical import CriticalPoint
     from treadmap.topology.walked import wall_confirmed, wall_crossings
 
@@ -1057,13 +1057,15 @@ def test_a_doorway_near_a_wall_crossing_moves_into_the_wall() -> None:
     free[5:15, 5:125] = True   # the corridor, walked solid 1.5 m deep (rows 5-14)
     free[15:32, 60:62] = True  # the lane through the wall into the office, 2.5 m
     free[32:34, 52:70] = True  # along the desks
-    crossings = wall_crossings(Space(free=free, res=0.15), max_width=1.5)
+    flow = free * 12.0  # everyone who went in passed the whole lane
+    space = Space(free=free, res=0.15, flow=flow)
+    crossings = wall_crossings(space, max_width=1.5)
     assert [c.p for c in crossings] == [(17, 61)]
-    [moved] = wall_confirmed([door(22)], crossings, 0.15, free=free)
+    [moved] = wall_confirmed([door(22)], crossings, 0.15, space=space)
     assert (moved.p, moved.q1, moved.q2, moved.walled) == ((17, 61), (17, 59), (17, 62), True)
-    [kept] = wall_confirmed([door(26)], crossings, 0.15, free=free)  # 1.35 m off
+    [kept] = wall_confirmed([door(26)], crossings, 0.15, space=space)  # 1.35 m off
     assert (kept.p, kept.walled) == ((26, 60), False)
-    near, far = wall_confirmed([door(19), door(22)], crossings, 0.15, free=free)
+    near, far = wall_confirmed([door(19), door(22)], crossings, 0.15, space=space)
     assert (near.p, far.p) == ((17, 61), (22, 60)) and far.walled
     # without the lanes, or where a second lane from the corridor joins the first just past
     # the wall, the crossing's line does not part them: the doorway keeps its own line
@@ -1071,8 +1073,15 @@ def test_a_doorway_near_a_wall_crossing_moves_into_the_wall() -> None:
     beside = free.copy()
     beside[15:22, 64:66] = True
     beside[20:22, 60:66] = True
-    [same] = wall_confirmed([door(22)], crossings, 0.15, free=beside)
+    [same] = wall_confirmed([door(22)], crossings, 0.15,
+                            space=Space(free=beside, res=0.15, flow=beside * 12.0))
     assert (same.p, same.walled) == ((22, 60), True)
+    # fewer are seen to cross the crossing's line than the doorway's: lanes still converging
+    less = flow.copy()
+    less[17, :] = 5.0
+    [busier] = wall_confirmed([door(22)], crossings, 0.15,
+                              space=Space(free=free, res=0.15, flow=less))
+    assert (busier.p, busier.walled) == ((22, 60), True)
 
 
 def test_no_wall_line_without_a_band_and_an_edge_on_both_sides() -> None:

@@ -172,7 +172,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         # a doorway found there already moves into the wall and keeps its room however small,
         # others are new doorways
         crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
-        pts = wall_confirmed(pts, crossings, space.res, free=space.free)
+        pts = wall_confirmed(pts, crossings, space.res, space=space)
         pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
         # people squeeze through a door: the lanes across it are no wider than the door
         pts = [c for c in pts if c.width <= door_width]

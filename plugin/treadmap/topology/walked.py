@@ -378,8 +378,7 @@ def wall_crossings(space: Space, *, max_width: float,
 
 
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
-                   res: float, *, free: npt.NDArray[np.bool_] | None = None
-                   ) -> list[CriticalPoint]:
+                   res: float, *, space: Space | None = None) -> list[CriticalPoint]:
     """*doors* with ``walled`` set on those within ``SAME_DOOR_M`` of a wall crossing
     (:func:`wall_crossings`; *res* is their raster's, m/px), the others as they are.
 
@@ -388,14 +387,20 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     doorway stays, as a seated room's does, when it is smaller than a room's area (a single
     lane 3 m into an office covers under 1 m² of linked space).
 
-    With *free* (the lanes the doorways cut), a doorway also moves to the line of its nearest
-    crossing: the door is in the wall (``WALL_SETBACK_M``), where another stage, reading
-    where the lanes narrow or branch, often places it up to a metre into the room. A crossing
-    moves only the doorway nearest to it (two doors of neighbouring rooms can share one), and
-    only where its line parts the lanes there (:func:`_parts_lanes`); else the doorway keeps
-    its own line. Seeds 1 / 2 against keeping every line: doorway F1 0.537 -> 0.540 /
-    0.520 -> 0.547, mean IoU 0.725 -> 0.724 / 0.716 -> 0.720, adjacency F1 0.840 / 0.815 ->
-    0.820; moving every doorway within reach instead lost mean IoU (-0.007 / -0.004).
+    With *space* (the lanes the doorways cut, with their traffic), a doorway also moves to
+    the line of its nearest crossing: the door is in the wall (``WALL_SETBACK_M``), where
+    another stage, reading where the lanes narrow or branch, often places it up to a metre
+    into the room. A crossing moves only the doorway nearest to it (two doors of neighbouring
+    rooms can share one), only where its line parts the lanes there (:func:`_parts_lanes`),
+    and only where at least as much traffic crosses it (:func:`~treadmap.topology.regions.
+    line_flow`: everyone passes through a door, so a line fewer are seen to cross — lanes
+    still converging on it — is not the door); else the doorway keeps its own line.
+
+    Seeds 1 / 2 against keeping every line: doorway F1 0.537 -> 0.541 / 0.520 -> 0.533, mean
+    IoU 0.725 / 0.716 -> 0.717, adjacency F1 0.840 / 0.815 -> 0.816. Without the traffic test
+    F1 rose to 0.540 / 0.547, but in the Wuppertal bottleneck (real tracks) the doorway moved
+    to the gap's mouth, where 51 of the 75 people were seen to cross; moving every doorway
+    within reach lost mean IoU (-0.007 / -0.004).
 
     Examples
     --------
@@ -409,7 +414,7 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     limit = SAME_DOOR_M / res
     near = _near(doors, crossings, limit)
     out = [replace(c, walled=True) if n else c for c, n in zip(doors, near, strict=True)]
-    if free is None or not crossings or not doors:
+    if space is None or not crossings or not doors:
         return out
     tree = cKDTree(np.asarray([c.p for c in crossings], dtype=np.float64))
     dist, idx = tree.query(np.asarray([c.p for c in doors], dtype=np.float64))
@@ -419,7 +424,8 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
             nearest[k] = q
     for k, q in sorted(nearest.items()):
         x = crossings[k]
-        if _parts_lanes(free, x):
+        if _parts_lanes(space.free, x) and line_flow(space, *line_pixels(x, space.shape)) >= \
+                line_flow(space, *line_pixels(doors[q], space.shape)):
             out[q] = replace(out[q], p=x.p, q1=x.q1, q2=x.q2, width=x.width,
                              clearance=x.clearance, walled=True)
     return out
