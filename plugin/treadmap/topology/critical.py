@@ -30,8 +30,8 @@ class CriticalPoint:
     marks the doorway of a room found by the seat in it (movement mode,
     :func:`treadmap.topology.movement.bridge_doors`): its region stays however small.
     ``walled`` marks one where a lane leaves a corridor through a wall
-    (:func:`treadmap.topology.walked.wall_crossings`, :func:`~treadmap.topology.walked.
-    wall_confirmed`): its region stays however small too.
+    (:func:`treadmap.topology.walked.wall_crossings`,
+    :func:`~treadmap.topology.walked.wall_confirmed`): its region stays however small too.
     """
 
     p: tuple[int, int]

@@ -392,9 +392,10 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     another stage, reading where the lanes narrow or branch, often places it up to a metre
     into the room. A crossing moves only the doorway nearest to it (two doors of neighbouring
     rooms can share one), only where its line parts the lanes there (:func:`_parts_lanes`),
-    and only where at least as much traffic crosses it (:func:`~treadmap.topology.regions.
-    line_flow`: everyone passes through a door, so a line fewer are seen to cross — lanes
-    still converging on it — is not the door); else the doorway keeps its own line.
+    and only where at least as much traffic crosses it
+    (:func:`~treadmap.topology.regions.line_flow`: everyone passes through a door, so a line
+    fewer are seen to cross — lanes still converging on it — is not the door); else the
+    doorway keeps its own line.
 
     Seeds 1 / 2 against keeping every line: doorway F1 0.537 -> 0.541 / 0.520 -> 0.533, mean
     IoU 0.725 / 0.716 -> 0.717, adjacency F1 0.840 / 0.815 -> 0.816. Without the traffic test
