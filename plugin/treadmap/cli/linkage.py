@@ -265,8 +265,8 @@ def _file_diagram(input_file: Path, settings: Settings, lls: list[float]
     with tempfile.TemporaryDirectory(prefix="treadmap-render-input-") as tmpname:
         scratch = dataclasses.replace(settings, state=Path(tmpname))
         report = ingest_paths(scratch, [input_file])
-        for message in report.failed_files.values():
-            raise InputError(message)
+        if report.failed_files:
+            raise InputError(next(iter(report.failed_files.values())))
         if report.reasons:
             err.print(f"{input_file}: {sum(report.reasons.values())} row(s) left out by the "
                       "ingest rules: " + ", ".join(f"{r} {n}" for r, n in

@@ -823,13 +823,23 @@ def _parts_the_way(free: npt.NDArray[np.bool_], cp: CriticalPoint, js: npt.NDArr
             q += step
         ends.append((int(js[q]), int(is_[q])))
     h = reach + 2 + max(max(abs(a - cp.p[0]), abs(b - cp.p[1])) for a, b in ends)
-    j0, i0 = max(cp.p[0] - h, 0), max(cp.p[1] - h, 0)
-    sub = free[j0:cp.p[0] + h + 1, i0:cp.p[1] + h + 1].copy()
+    lab, (j0, i0) = pieces_round_line(free, cp, h)
+    a, b = (int(lab[e[0] - j0, e[1] - i0]) for e in ends)
+    return a > 0 and b > 0 and a != b
+
+
+def pieces_round_line(free: npt.NDArray[np.bool_], cp: CriticalPoint, half: int
+                      ) -> tuple[npt.NDArray[np.int32], tuple[int, int]]:
+    """The 4-connected pieces of *free* in the window of *half* pixels round the middle of
+    *cp*'s line, with the line cut out: their labels (0 off free space) and the window's first
+    pixel ``(j0, i0)`` (tests of whether a line parts the way there)."""
+    rr, cc = line_pixels(cp, free.shape)
+    j0, i0 = max(cp.p[0] - half, 0), max(cp.p[1] - half, 0)
+    sub = free[j0:cp.p[0] + half + 1, i0:cp.p[1] + half + 1].copy()
     inside = (rr >= j0) & (rr < j0 + sub.shape[0]) & (cc >= i0) & (cc < i0 + sub.shape[1])
     sub[rr[inside] - j0, cc[inside] - i0] = False
     lab, _ = ndi.label(sub, structure=FOUR)
-    a, b = (int(lab[e[0] - j0, e[1] - i0]) for e in ends)
-    return a > 0 and b > 0 and a != b
+    return lab, (j0, i0)
 
 
 def gap_doors(

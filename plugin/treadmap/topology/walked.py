@@ -48,6 +48,7 @@ from treadmap.topology.movement import (
     SEAT_RATIO,
     bridge_doors,
     near_rejoined,
+    pieces_round_line,
     touches_rejoined,
 )
 from treadmap.topology.regions import Cut, Partition, line_flow
@@ -412,13 +413,16 @@ def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalP
     >>> [c.walled for c in wall_confirmed([door(15, 60), door(15, 90)], [door(16, 61)], 0.15)]
     [True, False]
     """
+    if not crossings or not doors:
+        return list(doors)
     limit = SAME_DOOR_M / res
-    near = _near(doors, crossings, limit)
-    out = [replace(c, walled=True) if n else c for c, n in zip(doors, near, strict=True)]
-    if space is None or not crossings or not doors:
-        return out
+    # one query serves both: the crossings within reach of each doorway, and its nearest one
     tree = cKDTree(np.asarray([c.p for c in crossings], dtype=np.float64))
     dist, idx = tree.query(np.asarray([c.p for c in doors], dtype=np.float64))
+    out = [replace(c, walled=True) if d <= limit else c
+           for c, d in zip(doors, dist.tolist(), strict=True)]
+    if space is None:
+        return out
     nearest: dict[int, int] = {}  # crossing -> the doorway nearest to it (ties: the first)
     for q, (d, k) in enumerate(zip(dist.tolist(), idx.tolist(), strict=True)):
         if d <= limit and (k not in nearest or d < dist[nearest[k]]):
@@ -436,22 +440,17 @@ def _parts_lanes(free: npt.NDArray[np.bool_], cp: CriticalPoint) -> bool:
     """Whether the line of *cp* parts the lanes of *free* round it: cut out of a window a few
     pixels larger than the line, the first free pixels 2-4 px off its middle on either side
     (across the line) fall in different 4-connected pieces."""
-    rr, cc = line_pixels(cp, free.shape)
     u = np.array([cp.q2[0] - cp.q1[0], cp.q2[1] - cp.q1[1]], dtype=np.float64)
     u /= max(float(np.hypot(*u)), 1e-9)
     across = np.array([-u[1], u[0]])
     h = max(abs(cp.q1[0] - cp.q2[0]), abs(cp.q1[1] - cp.q2[1])) + 6
-    j0, i0 = max(cp.p[0] - h, 0), max(cp.p[1] - h, 0)
-    sub = free[j0:cp.p[0] + h + 1, i0:cp.p[1] + h + 1].copy()
-    inside = (rr >= j0) & (rr < j0 + sub.shape[0]) & (cc >= i0) & (cc < i0 + sub.shape[1])
-    sub[rr[inside] - j0, cc[inside] - i0] = False
-    lab, _ = ndi.label(sub, structure=FOUR)
+    lab, (j0, i0) = pieces_round_line(free, cp, h)
     pieces = []
     for sign in (1.0, -1.0):
         for t in (2, 3, 4):
             j = int(round(cp.p[0] + sign * t * across[0])) - j0
             i = int(round(cp.p[1] + sign * t * across[1])) - i0
-            if 0 <= j < sub.shape[0] and 0 <= i < sub.shape[1] and lab[j, i] > 0:
+            if 0 <= j < lab.shape[0] and 0 <= i < lab.shape[1] and lab[j, i] > 0:
                 pieces.append(int(lab[j, i]))
                 break
         else:
