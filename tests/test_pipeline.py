@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from treadmap import pipeline
@@ -96,7 +98,10 @@ def test_refresh_end_to_end_is_deterministic(demo_sightings, tmp_path: Path) -> 
         result = pipeline.refresh(s, publish=False)
         assert result.epoch == "2026-01-05..2026-01-06"
         assert result.counts["regions"] >= 1 and result.sightings > 1000
-        texts.append(state.topology_json(pipeline.load_topology(s)))
+        topo = pipeline.load_topology(s)
+        # the demo's sensor is Bat-class: 3 cm r95, 1.2 cm per axis
+        assert 0.005 < topo.meta["position_noise_m"] < 0.03
+        texts.append(state.topology_json(topo))
         again = pipeline.refresh(s, publish=False)
         assert again.days_processed == [] and again.digest == result.digest
     assert texts[0] == texts[1]
@@ -117,3 +122,54 @@ def test_refresh_without_data_is_a_clear_error(tmp_path: Path) -> None:
     s = load_settings(None, env={}, state=tmp_path / "empty")
     with pytest.raises(ArchiveError, match="no sightings archived"):
         pipeline.refresh(s, publish=False)
+
+
+def _sit_then_walk(person: str, day: str, sd: float, seed: int) -> str:
+    # ten minutes seated at (5, 5), then two minutes walking along x at 1 m/s, sighted once a
+    # second with Gaussian error of *sd* per axis
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(720):
+        x, y = (5.0, 5.0) if i < 600 else (5.0 + (i - 600) * 1.0, 5.0)
+        ex, ey = rng.normal(0.0, sd, 2)
+        rows.append(f"{person},{day}T09:{i // 60:02d}:{i % 60:02d}Z,{x + ex:.4f},{y + ey:.4f}\n")
+    return "".join(rows)
+
+
+def test_daily_votes_record_the_days_positioning_noise(settings, tmp_path: Path) -> None:
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _sit_then_walk("p", "2026-03-02", 0.1, 1)
+                 + _sit_then_walk("q", "2026-03-02", 0.1, 2)
+                 + _sit_then_walk("p", "2026-03-03", 0.02, 3))
+    ingest_paths(settings, [a])
+    pipeline.compute_daily_votes(settings)
+    metas = {d: json.loads((pipeline.votes_dir(settings.state, d) / "meta.json").read_text())
+             for d in ("2026-03-02", "2026-03-03")}
+    # the walk's steady pace adds nothing: the estimate is the sensor's error
+    assert metas["2026-03-02"]["noise_m"] == pytest.approx(0.1, rel=0.1)
+    assert metas["2026-03-03"]["noise_m"] == pytest.approx(0.02, rel=0.15)
+    assert metas["2026-03-02"]["noise_triples"] == 2 * 718
+    both = pipeline.window_noise(settings, ["2026-03-02", "2026-03-03"])
+    n1, n2 = (metas[d]["noise_triples"] for d in sorted(metas))
+    s1, s2 = (metas[d]["noise_m"] for d in sorted(metas))
+    assert both == pytest.approx(((s1 ** 2 * n1 + s2 ** 2 * n2) / (n1 + n2)) ** 0.5)
+    assert np.isnan(pipeline.window_noise(settings, ["2026-03-09"]))
+
+
+def test_votes_from_before_the_noise_estimate_are_recomputed_once(settings,
+                                                                  tmp_path: Path) -> None:
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _sit_then_walk("p", "2026-03-02", 0.05, 1))
+    ingest_paths(settings, [a])
+    pipeline.compute_daily_votes(settings)
+    meta_path = pipeline.votes_dir(settings.state, "2026-03-02") / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    old = {k: v for k, v in meta.items() if k not in ("noise_m", "noise_triples")}
+    meta_path.write_text(json.dumps(old))
+    assert pipeline.compute_daily_votes(settings)[0] == ["2026-03-02"]
+    assert json.loads(meta_path.read_text())["noise_m"] == pytest.approx(meta["noise_m"])
+    assert pipeline.compute_daily_votes(settings)[0] == []
+    # with the raw day retired, the old votes are the record: kept as they are
+    meta_path.write_text(json.dumps(old))
+    day_file(settings.state, "2026-03-02").unlink()
+    assert pipeline.compute_daily_votes(settings)[0] == []

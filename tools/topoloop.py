@@ -73,7 +73,7 @@ def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
         return pickle.loads(out.read_bytes())
     from treadmap import linkage
     from treadmap.config import load_settings
-    from treadmap.pipeline import select_window, votes_dir
+    from treadmap.pipeline import select_window, votes_dir, window_noise
 
     with tempfile.TemporaryDirectory(prefix="topoloop-") as tmp:
         state = str(Path(tmp) / "state")
@@ -86,6 +86,7 @@ def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
                                    [votes_dir(s.state, d) / "cells.parquet" for d in window],
                                    grid=s.linkage.grid, keep=s.linkage.keep,
                                    min_persons=s.privacy.min_persons)
+        ld.noise_m = window_noise(s, window)  # as pipeline.build_epoch sets it
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".tmp")
     tmp_out.write_bytes(pickle.dumps((ld, s.topology)))

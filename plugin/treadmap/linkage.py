@@ -821,6 +821,71 @@ def days_votes(paths: Sequence[Path], *, grid: Grid, lt: float, ll: float,
             lambda p: day_votes(p, grid=grid, lt=lt, ll=ll, single_thread=True), paths))
 
 
+#: Median absolute value of a second difference of independent N(0, s²) errors, in units of s:
+#: ``0.6745 * sqrt(6)`` (the normal's quartile times the difference's standard deviation).
+SECOND_DIFF_MAD = 0.674490 * math.sqrt(6.0)
+#: Triples of sightings spanning longer than this (s) say little about the sensor.
+NOISE_MAX_SPAN_S = 10.0
+#: The two intervals of a triple may differ by this fraction of its span: sightings taken at
+#: an even rate, so that a steady walk has no second difference.
+NOISE_EVEN = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseEstimate:
+    """Per-axis positioning noise of some sightings (:func:`day_noise`).
+
+    ``sigma_m`` is the standard deviation of one coordinate's error (metres), NaN when no
+    triple was usable; ``triples`` counts the sighting triples it was read from.
+    """
+
+    sigma_m: float
+    triples: int
+
+
+def day_noise(path: Path) -> NoiseEstimate:
+    """The positioning noise of one archive day file, from its sightings' second differences.
+
+    For each person, every three consecutive sightings at an even rate (``jobs/linkage_noise
+    .sql``) give ``x[k-1] - 2 x[k] + x[k+1]`` (and the same in y). Sitting, standing or walking
+    at a steady pace the person's own motion barely changes it, so its median absolute value
+    is the sensor's: :data:`SECOND_DIFF_MAD` times the standard deviation of the error. The
+    median ignores the minority of triples where people turn or start. Topology needs this:
+    noise widens every lane (:func:`treadmap.topology.walked.walked_floor`).
+
+    Raises :class:`~treadmap.errors.InputError` naming the file when it cannot be read.
+    """
+    if not Path(path).is_file():
+        raise InputError(f"{path}: archive day file not found")
+    con = _connect()
+    try:
+        row = con.execute(sql("linkage_noise"), {"path": str(path), "max_span": NOISE_MAX_SPAN_S,
+                                                 "even": NOISE_EVEN}).fetchall()[0]
+    except duckdb.Error as exc:
+        raise InputError(f"{path}: cannot read archive day file: {exc}") from None
+    finally:
+        con.close()
+    mad_x, mad_y, n = row
+    if not n or mad_x is None or mad_y is None:
+        return NoiseEstimate(float("nan"), 0)
+    return NoiseEstimate(float(mad_x + mad_y) / 2.0 / SECOND_DIFF_MAD, int(n))
+
+
+def epoch_noise(days: Sequence[NoiseEstimate]) -> float:
+    """The noise of an epoch from its days' estimates: the root mean square of their
+    ``sigma_m`` weighted by triples (NaN when no day has one).
+
+    >>> round(epoch_noise([NoiseEstimate(0.1, 300), NoiseEstimate(0.2, 100),
+    ...                    NoiseEstimate(float("nan"), 0)]), 4)
+    0.1323
+    """
+    known = [(d.sigma_m, d.triples) for d in days if d.triples > 0 and math.isfinite(d.sigma_m)]
+    if not known:
+        return float("nan")
+    w = sum(n for _, n in known)
+    return math.sqrt(sum(s * s * n for s, n in known) / w)
+
+
 def _t_us_column(table: pa.Table) -> pa.Array:
     t = table.column("t")
     typ = t.type

@@ -67,6 +67,9 @@ class LinkageDiagram:
     z_mean : float64 array
         Mean tag height of the sightings in each occupancy cell (NaN where unknown); low values
         along a skeleton suggest seated people, hence a table (paper §5, Fig. 12).
+    noise_m : float
+        Standard deviation of the positioning error per axis (metres) estimated from the
+        sightings (:func:`treadmap.linkage.day_noise`); NaN when unknown.
     """
 
     grid: Grid
@@ -80,6 +83,7 @@ class LinkageDiagram:
     cell_iy: npt.NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
     sightings: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     z_mean: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0, np.float64))
+    noise_m: float = float("nan")
 
 
 @dataclass(slots=True)

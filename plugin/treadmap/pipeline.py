@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -31,6 +32,7 @@ from treadmap.model import Topology
 
 if TYPE_CHECKING:
     from treadmap.drift import ChangeEvent
+    from treadmap.linkage import NoiseEstimate
 
 Progress = Callable[[str, int, int], None]
 
@@ -87,6 +89,8 @@ def _votes_current(settings: Settings, day: str) -> bool:
     source = ingest.day_file(settings.state, day)
     if meta.get("params") != _linkage_params(settings):
         return False
+    if "noise_triples" not in meta:  # votes from before the noise estimate: estimate it now
+        return not ingest.day_file(settings.state, day).is_file()
     if not source.is_file():  # raw data retired by retention: the votes are the record now
         return True
     return bool(meta.get("source") == _fingerprint(source))
@@ -102,8 +106,11 @@ def vote_days(settings: Settings) -> list[str]:
     )
 
 
-def _votes_of_day(settings: Settings, day: str) -> tuple[Any, Any, dict[str, int]] | str:
-    """Vote tables of one archive day, or a problem message when its file is unreadable."""
+def _votes_of_day(
+    settings: Settings, day: str
+) -> tuple[Any, Any, dict[str, int], NoiseEstimate] | str:
+    """Vote tables and positioning noise of one archive day, or a problem message when its
+    file is unreadable."""
     from treadmap import linkage
 
     lk = settings.linkage
@@ -113,13 +120,14 @@ def _votes_of_day(settings: Settings, day: str) -> tuple[Any, Any, dict[str, int
         edges, cells = linkage.day_votes(
             source, grid=lk.grid, lt=lk.lt, ll=lk.ll, max_speed=None, single_thread=True
         )
+        noise = linkage.day_noise(source)
     except (InputError, ArchiveError, OSError) as exc:
         return f"{source}: skipped: {exc}"
     except Exception as exc:  # a damaged Parquet file surfaces as a library error
         if type(exc).__module__.split(".")[0] in ("pyarrow", "duckdb", "_duckdb"):
             return f"{source}: unreadable day file, skipped: {exc}"
         raise
-    return edges, cells, fp
+    return edges, cells, fp, noise
 
 
 def compute_daily_votes(
@@ -144,7 +152,7 @@ def compute_daily_votes(
             if isinstance(res, str):
                 problems.append(res)
                 continue
-            edges, cells, fp = res
+            edges, cells, fp, noise = res
             out = votes_dir(settings.state, day)
             out.mkdir(parents=True, exist_ok=True)
             ingest._write_atomic_parquet(edges, out / "edges.parquet")
@@ -156,6 +164,9 @@ def compute_daily_votes(
                 "params": _linkage_params(settings),
                 "sightings": n,
                 "edges": edges.num_rows,
+                # JSON has no NaN: a day without an even-rate triple has no estimate
+                "noise_m": noise.sigma_m if noise.triples else None,
+                "noise_triples": noise.triples,
             }
             tmp = out / ".meta.json.tmp"
             tmp.write_text(json.dumps(meta, sort_keys=True))
@@ -187,6 +198,23 @@ def epoch_id(valid_from: str, valid_to: str) -> str:
     return f"{valid_from}..{valid_to}"
 
 
+def window_noise(settings: Settings, window: list[str]) -> float:
+    """Positioning noise of the epoch *window* (metres per axis; NaN when unknown), from the
+    estimates its days' vote metadata hold (:func:`treadmap.linkage.epoch_noise`)."""
+    from treadmap import linkage
+
+    days = []
+    for d in window:
+        try:
+            meta = json.loads((votes_dir(settings.state, d) / "meta.json").read_text())
+        except (OSError, ValueError):
+            continue
+        sigma, n = meta.get("noise_m"), meta.get("noise_triples")
+        if isinstance(sigma, int | float) and isinstance(n, int) and n > 0:
+            days.append(linkage.NoiseEstimate(float(sigma), n))
+    return linkage.epoch_noise(days)
+
+
 def build_epoch(settings: Settings, window: list[str]) -> Topology:
     """Linkage Diagram of *window* (summed daily tables, thresholded) → topology.
 
@@ -203,6 +231,7 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
         keep=settings.linkage.keep,
         min_persons=settings.privacy.min_persons,
     )
+    ld.noise_m = window_noise(settings, window)
     topo = topology.build_topology(ld, settings=settings.topology)
     topo.meta.update(
         {
@@ -212,6 +241,8 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
             "days": len(window),
         }
     )
+    if math.isfinite(ld.noise_m):
+        topo.meta["position_noise_m"] = round(ld.noise_m, 4)
     return topo
 
 

@@ -157,8 +157,9 @@ def _space_of(layers: CellLayers, ld: LinkageDiagram, free: npt.NDArray[np.bool_
     observed = np.zeros(free.shape, dtype=bool)
     observed[1::2, 1::2] = (layers.sightings > 0) | _incident(layers.e_votes > 0,
                                                               layers.n_votes > 0)
+    noise = float(ld.noise_m) if np.isfinite(ld.noise_m) else 0.0
     return Space(free=free, res=res, x0=x0, y0=y0, flow=flow, dwell=dwell, z=z,
-                 observed=observed)
+                 observed=observed, noise=noise)
 
 
 def linked_space(ld: LinkageDiagram) -> Space:

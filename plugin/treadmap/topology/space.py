@@ -48,6 +48,9 @@ class Space:
         Pixels free only because trusted links rejoin a seldom-walked lane across its gaps
         (movement mode, :func:`treadmap.topology.linked.rejoined_lanes`): inferred floor, where
         no narrowing was seen.
+    noise : float
+        Standard deviation of the positioning error per axis (metres) the lanes were seen
+        with (movement mode, :attr:`treadmap.model.LinkageDiagram.noise_m`); 0 when unknown.
     """
 
     free: BoolArray
@@ -60,6 +63,7 @@ class Space:
     observed: BoolArray | None = None
     links: BoolArray | None = None
     rejoined: BoolArray | None = None
+    noise: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int]:

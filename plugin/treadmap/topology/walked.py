@@ -65,8 +65,25 @@ SAME_DOOR_M = 1.0
 
 def walked_floor(space: Space) -> Space:
     """*space* with its free lanes closed over gaps narrower than ``WALK_GAP_M`` (same raster
-    and movement layers)."""
-    r = max(1, int(round(WALK_GAP_M / 2.0 / space.res)))
+    and movement layers), less the spread positioning noise adds.
+
+    Sighted with error of standard deviation ``space.noise`` per axis, each lane's links reach
+    about that much further to either side, so the gaps between lanes — across a thin wall
+    too — are twice that narrower, and the closing's radius is that much smaller. (On the 14
+    dev plans' week with 0.3 m r95 error, σ ≈ 0.12 m, the radius 0.3 m instead of 0.45 m
+    raised mean best IoU from 0.602 to 0.631, doorway F1 from 0.362 to 0.420 and adjacency
+    F1 from 0.765 to 0.854; at Bat accuracy, σ ≈ 0.01 m, it stays 0.45 m, where the smaller
+    radius lost on one seed of two.)
+
+    >>> import numpy as np
+    >>> free = np.zeros((12, 14), dtype=bool)
+    >>> free[:, 3] = free[:, 9] = True          # two lanes 0.9 m apart (0.15 m pixels)
+    >>> int(walked_floor(Space(free=free, res=0.15)).free[6].sum())  # one floor across
+    7
+    >>> int(walked_floor(Space(free=free, res=0.15, noise=0.12)).free[6].sum())  # two lanes
+    2
+    """
+    r = max(1, int(round((WALK_GAP_M / 2.0 - space.noise) / space.res)))
     return replace(space, free=closed_over(space.free, r))
 
 
