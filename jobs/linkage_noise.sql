@@ -4,13 +4,18 @@
 -- changes it, so its spread is the sensor's. For independent errors of standard deviation s
 -- per axis it is normal with variance 6 s^2, whose median absolute value is 0.6745 * sqrt(6) * s;
 -- the median ignores the turns and starts where people's own motion shows.
--- $path: the day file; $max_span: the longest span of a triple kept (s); $even: how unevenly
--- its two intervals may differ, as a fraction of the span.
-WITH s AS (
+-- A median needs far fewer triples than a day holds: the first $max_rows rows of the file are
+-- read (whole persons in time order, as the archive stores a day), which keeps the window's
+-- sort small.
+-- $path: the day file; $max_rows: rows read; $max_span: the longest span of a triple kept (s);
+-- $even: how unevenly its two intervals may differ, as a fraction of the span.
+WITH head AS (
+    SELECT person, t, x, y FROM read_parquet($path) LIMIT $max_rows
+), s AS (
     SELECT x, y, epoch(t) AS ts,
            lag(x) OVER w AS xa, lag(y) OVER w AS ya, epoch(lag(t) OVER w) AS ta,
            lead(x) OVER w AS xb, lead(y) OVER w AS yb, epoch(lead(t) OVER w) AS tb
-    FROM read_parquet($path)
+    FROM head
     WINDOW w AS (PARTITION BY person ORDER BY t)
 )
 SELECT median(abs(xa - 2 * x + xb)) AS mad_x,

@@ -733,6 +733,7 @@ def _np(col: Any, dtype: type, fill: float | None = None) -> npt.NDArray[Any]:
 def _connect() -> duckdb.DuckDBPyConnection:
     con = duckdb.connect()
     con.execute("SET TimeZone = 'UTC'")  # naive timestamps are UTC, as in the archive
+    con.execute("SET enable_progress_bar = false")  # the CLI draws its own (rich)
     return con
 
 
@@ -829,6 +830,9 @@ NOISE_MAX_SPAN_S = 10.0
 #: The two intervals of a triple may differ by this fraction of its span: sightings taken at
 #: an even rate, so that a steady walk has no second difference.
 NOISE_EVEN = 0.1
+#: Rows of a day file the noise is read from: a median of this many triples is exact to a few
+#: tenths of a per cent, and the window's sort stays small.
+NOISE_ROWS = 500_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -847,11 +851,12 @@ def day_noise(path: Path) -> NoiseEstimate:
     """The positioning noise of one archive day file, from its sightings' second differences.
 
     For each person, every three consecutive sightings at an even rate (``jobs/linkage_noise
-    .sql``) give ``x[k-1] - 2 x[k] + x[k+1]`` (and the same in y). Sitting, standing or walking
-    at a steady pace the person's own motion barely changes it, so its median absolute value
-    is the sensor's: :data:`SECOND_DIFF_MAD` times the standard deviation of the error. The
-    median ignores the minority of triples where people turn or start. Topology needs this:
-    noise widens every lane (:func:`treadmap.topology.walked.walked_floor`).
+    .sql``, over the file's first :data:`NOISE_ROWS` rows) give ``x[k-1] - 2 x[k] + x[k+1]``
+    (and the same in y). Sitting, standing or walking at a steady pace the person's own motion
+    barely changes it, so its median absolute value is the sensor's: :data:`SECOND_DIFF_MAD`
+    times the standard deviation of the error. The median ignores the minority of triples
+    where people turn or start. Topology needs this: noise widens every lane
+    (:func:`treadmap.topology.walked.walked_floor`).
 
     Raises :class:`~treadmap.errors.InputError` naming the file when it cannot be read.
     """
@@ -859,8 +864,9 @@ def day_noise(path: Path) -> NoiseEstimate:
         raise InputError(f"{path}: archive day file not found")
     con = _connect()
     try:
-        row = con.execute(sql("linkage_noise"), {"path": str(path), "max_span": NOISE_MAX_SPAN_S,
-                                                 "even": NOISE_EVEN}).fetchall()[0]
+        row = con.execute(sql("linkage_noise"), {
+            "path": str(path), "max_rows": NOISE_ROWS, "max_span": NOISE_MAX_SPAN_S,
+            "even": NOISE_EVEN}).fetchall()[0]
     except duckdb.Error as exc:
         raise InputError(f"{path}: cannot read archive day file: {exc}") from None
     finally:
