@@ -522,6 +522,21 @@ def test_a_speck_in_the_lane_through_a_door_leaves_the_room_apart() -> None:
             assert len(topo.doorways) == 3, (j, i)
 
 
+def test_a_door_lane_widened_by_positioning_noise_still_parts_the_room() -> None:
+    from dataclasses import replace
+
+    from treadmap.topology.pipeline import analyse
+
+    # lanes 1.5 m wide through each door: their doorway lines (1.65 m) are wider than a door
+    # (1.5 m), so from a precise sensor these are no doors; sighted with 0.1 m error per axis,
+    # lanes through a door are that much wider on each side, and the rooms are cut off
+    space = _lanes_off_a_corridor(door_lane_px=10)
+    assert len(analyse(space, mode="movement").topology.regions) == 1
+    topo = analyse(replace(space, noise=0.1), mode="movement").topology
+    assert sorted(r.kind for r in topo.regions) == ["corridor", "room", "room", "room"]
+    assert len(topo.doorways) == 3 and all(d.width_m <= 1.5 + 2 * 0.1 for d in topo.doorways)
+
+
 # Linked space round a doorway line of office_c (simulated week, seed 1): the lane passes a
 # wall of blips; the line q1 (8, 9) – p (7, 10) – q2 (5, 10) runs bent along the lane.
 _BENT_LINE_PATCH = """\
