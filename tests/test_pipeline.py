@@ -173,3 +173,21 @@ def test_votes_from_before_the_noise_estimate_are_recomputed_once(settings,
     meta_path.write_text(json.dumps(old))
     day_file(settings.state, "2026-03-02").unlink()
     assert pipeline.compute_daily_votes(settings)[0] == []
+
+
+def test_render_diagram_carries_the_noise_refresh_gives_its_topology(settings,
+                                                                     tmp_path: Path) -> None:
+    from treadmap.cli.linkage import _archive_diagram
+
+    a = tmp_path / "a.csv"
+    a.write_text("person,t,x,y\n" + _sit_then_walk("p", "2026-03-02", 0.1, 1)
+                 + _sit_then_walk("q", "2026-03-03", 0.05, 2))
+    ingest_paths(settings, [a])
+    pipeline.compute_daily_votes(settings)
+    window = ["2026-03-02", "2026-03-03"]
+    nightly = pipeline.window_diagram(settings, window).noise_m
+    assert nightly == pytest.approx(pipeline.window_noise(settings, window)) and nightly > 0.05
+    assert _archive_diagram(settings)[0].noise_m == pytest.approx(nightly)
+    # with one raw day retired, render reads that day's estimate from its vote metadata
+    day_file(settings.state, "2026-03-02").unlink()
+    assert _archive_diagram(settings)[0].noise_m == pytest.approx(nightly)

@@ -71,9 +71,8 @@ def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
         return pickle.loads(out.read_bytes())
-    from treadmap import linkage
     from treadmap.config import load_settings
-    from treadmap.pipeline import select_window, votes_dir, window_noise
+    from treadmap.pipeline import select_window, window_diagram
 
     with tempfile.TemporaryDirectory(prefix="topoloop-") as tmp:
         state = str(Path(tmp) / "state")
@@ -82,11 +81,7 @@ def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
                            capture_output=True)
         s = load_settings(None, state=state)
         window = select_window(s, until=None, epoch_days=None)
-        ld = linkage.epoch_diagram([votes_dir(s.state, d) / "edges.parquet" for d in window],
-                                   [votes_dir(s.state, d) / "cells.parquet" for d in window],
-                                   grid=s.linkage.grid, keep=s.linkage.keep,
-                                   min_persons=s.privacy.min_persons)
-        ld.noise_m = window_noise(s, window)  # as pipeline.build_epoch sets it
+        ld = window_diagram(s, window)  # as pipeline.build_epoch builds it
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".tmp")
     tmp_out.write_bytes(pickle.dumps((ld, s.topology)))

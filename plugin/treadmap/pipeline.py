@@ -28,7 +28,7 @@ import pyarrow.compute as pc
 from treadmap import ingest, schedule, state
 from treadmap.config import Settings
 from treadmap.errors import ArchiveError, GraphError, InputError
-from treadmap.model import Topology
+from treadmap.model import LinkageDiagram, Topology
 
 if TYPE_CHECKING:
     from treadmap.drift import ChangeEvent
@@ -89,10 +89,10 @@ def _votes_current(settings: Settings, day: str) -> bool:
     source = ingest.day_file(settings.state, day)
     if meta.get("params") != _linkage_params(settings):
         return False
-    if "noise_triples" not in meta:  # votes from before the noise estimate: estimate it now
-        return not ingest.day_file(settings.state, day).is_file()
     if not source.is_file():  # raw data retired by retention: the votes are the record now
         return True
+    if "noise_triples" not in meta:  # votes from before the noise estimate: estimate it now
+        return False
     return bool(meta.get("source") == _fingerprint(source))
 
 
@@ -198,21 +198,44 @@ def epoch_id(valid_from: str, valid_to: str) -> str:
     return f"{valid_from}..{valid_to}"
 
 
+def day_meta_noise(settings: Settings, day: str) -> NoiseEstimate | None:
+    """The positioning noise estimate the vote metadata of *day* hold, or None (no votes yet,
+    votes from before the estimate, or a day without an even-rate triple)."""
+    from treadmap import linkage
+
+    try:
+        meta = json.loads((votes_dir(settings.state, day) / "meta.json").read_text())
+    except (OSError, ValueError):
+        return None
+    sigma, n = meta.get("noise_m"), meta.get("noise_triples")
+    if isinstance(sigma, int | float) and isinstance(n, int) and n > 0:
+        return linkage.NoiseEstimate(float(sigma), n)
+    return None
+
+
 def window_noise(settings: Settings, window: list[str]) -> float:
     """Positioning noise of the epoch *window* (metres per axis; NaN when unknown), from the
     estimates its days' vote metadata hold (:func:`treadmap.linkage.epoch_noise`)."""
     from treadmap import linkage
 
-    days = []
-    for d in window:
-        try:
-            meta = json.loads((votes_dir(settings.state, d) / "meta.json").read_text())
-        except (OSError, ValueError):
-            continue
-        sigma, n = meta.get("noise_m"), meta.get("noise_triples")
-        if isinstance(sigma, int | float) and isinstance(n, int) and n > 0:
-            days.append(linkage.NoiseEstimate(float(sigma), n))
+    days = [d for d in (day_meta_noise(settings, day) for day in window) if d is not None]
     return linkage.epoch_noise(days)
+
+
+def window_diagram(settings: Settings, window: list[str]) -> LinkageDiagram:
+    """The Linkage Diagram of *window*: its daily vote tables summed and thresholded, with the
+    days' positioning noise (:func:`window_noise`)."""
+    from treadmap import linkage
+
+    ld = linkage.epoch_diagram(
+        [votes_dir(settings.state, d) / "edges.parquet" for d in window],
+        [votes_dir(settings.state, d) / "cells.parquet" for d in window],
+        grid=settings.linkage.grid,
+        keep=settings.linkage.keep,
+        min_persons=settings.privacy.min_persons,
+    )
+    ld.noise_m = window_noise(settings, window)
+    return ld
 
 
 def build_epoch(settings: Settings, window: list[str]) -> Topology:
@@ -220,18 +243,9 @@ def build_epoch(settings: Settings, window: list[str]) -> Topology:
 
     The topology's ``meta`` names its epoch (``epoch``, ``valid_from``, ``valid_to``, ``days``).
     """
-    from treadmap import linkage, topology
+    from treadmap import topology
 
-    edge_files = [votes_dir(settings.state, d) / "edges.parquet" for d in window]
-    cell_files = [votes_dir(settings.state, d) / "cells.parquet" for d in window]
-    ld = linkage.epoch_diagram(
-        edge_files,
-        cell_files,
-        grid=settings.linkage.grid,
-        keep=settings.linkage.keep,
-        min_persons=settings.privacy.min_persons,
-    )
-    ld.noise_m = window_noise(settings, window)
+    ld = window_diagram(settings, window)
     topo = topology.build_topology(ld, settings=settings.topology)
     topo.meta.update(
         {

@@ -209,13 +209,14 @@ def tune(
 
 
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:
-    """The current epoch of the archive: daily votes of each day in the window, summed."""
+    """The current epoch of the archive: daily votes of each day in the window, summed, with
+    the days' positioning noise (as ``refresh`` gives its topology)."""
     import tempfile
 
     import pyarrow.parquet as pq
 
     from treadmap import ingest, pipeline
-    from treadmap.linkage import day_votes, epoch_diagram
+    from treadmap.linkage import NoiseEstimate, day_noise, day_votes, epoch_diagram, epoch_noise
 
     lk = settings.linkage
     days = sorted(set(ingest.archived_days(settings.state)) | set(pipeline.vote_days(settings)))
@@ -226,6 +227,7 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
     edge_files: list[Path] = []
     cell_files: list[Path] = []
     day_files: list[Path] = []
+    noises: list[NoiseEstimate | None] = []
     with tempfile.TemporaryDirectory(prefix="treadmap-render-") as tmpname, _progress() as bar:
         tmp = Path(tmpname)
         task = bar.add_task("daily votes", total=len(window))
@@ -239,12 +241,15 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
                 pq.write_table(c, tmp / f"{day}-cells.parquet")
                 edge_files.append(tmp / f"{day}-edges.parquet")
                 cell_files.append(tmp / f"{day}-cells.parquet")
+                noises.append(day_noise(src))
             elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
                 edge_files.append(vdir / "edges.parquet")
                 cell_files.append(vdir / "cells.parquet")
+                noises.append(pipeline.day_meta_noise(settings, day))
             bar.advance(task)
         ld = epoch_diagram(edge_files, cell_files, grid=lk.grid, keep=lk.keep,
                            min_persons=settings.privacy.min_persons)
+        ld.noise_m = epoch_noise([n for n in noises if n is not None])
     return ld, day_files, f"{window[0]}..{window[-1]}"
 
 

@@ -146,14 +146,13 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             mode: str = "map") -> TopologyResult:
     """Run every stage on *space* and return all products (see :class:`TopologyResult`)."""
     door_width = float(_setting(settings, "door_width", 1.5))
+    min_room_area = float(_setting(settings, "min_room_area", 1.0))
+    door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
     if mode == "movement":
         # the lanes through a door are as wide as the door plus the spread of the positioning
         # error on both sides (0.3 m r95 week of the 14 dev plans: mean best IoU +0.012,
         # adjacency F1 +0.037)
         door_width += 2.0 * space.noise
-    min_room_area = float(_setting(settings, "min_room_area", 1.0))
-    door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
-    if mode == "movement":
         floor = walked_floor(space)  # before the specks go: they are floor of the rooms too
     seen = space
     space = drop_specks(space, min_area_m2=min_room_area)
