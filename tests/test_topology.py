@@ -695,6 +695,24 @@ def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows(
     assert 5.6 < x < 7.3 and 2.6 < y < 3.7, door.midpoint
 
 
+def test_a_walked_narrowing_narrower_than_the_noise_spreads_a_lane_is_no_door() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # the two rooms joined by two one-pixel lanes with a pixel between: walked floor 0.45 m
+    # wide through the door, its line 0.6 m
+    space = _rooms_with_a_looped_door()
+    free = space.free.copy()
+    free[18:24, 38:46] = False
+    free[18, 36:48] = free[20, 36:48] = True
+    space = replace(space, free=free, dwell=free.astype(np.float64))
+    exact = analyse(space, mode="movement").topology
+    assert len(exact.regions) == 2 and [round(d.width_m, 2) for d in exact.doorways] == [0.6]
+    # seen with σ = 0.16 m error every lane spreads over ±0.32 m: so narrow a passage of walked
+    # floor is the error's ragged edge, not a door people walked through
+    noisy = analyse(replace(space, noise=0.16), mode="movement").topology
+    assert len(noisy.regions) == 1 and noisy.doorways == []
+
+
 def _room_entered_by_two_lanes() -> Space:
     """A corridor lane (19.5 m) and, off it, a room walked in a grid of lanes (7.5 m × 4.5 m)
     entered by two lanes 0.45 m apart through one door: a loop of the lanes, no bridge."""

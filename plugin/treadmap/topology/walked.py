@@ -61,6 +61,10 @@ from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 WALK_GAP_M = 0.9
 #: A doorway of walked space nearer than this to a doorway already found is the same door.
 SAME_DOOR_M = 1.0
+#: Sighted with error σ per axis, a lane's walked floor spreads about ±2σ round where people
+#: walked, so it is at least this many σ wide: a narrowing of walked floor that is narrower is
+#: the ragged edge of the error, not the jambs of a door (:func:`split_at_walked_doors`).
+NOISE_SPREAD_SIGMAS = 4.0
 
 
 def walked_floor(space: Space) -> Space:
@@ -494,7 +498,8 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
                           min_extent: float, max_width: float) -> Partition:
     """*part* with its regions split at the doorways of walked floor (module docstring).
 
-    Every doorway of the walked floor's map-mode partition no wider than a door, not ending
+    Every doorway of the walked floor's map-mode partition no wider than a door and no
+    narrower than ``NOISE_SPREAD_SIGMAS`` times the positioning noise (``space.noise``), not ending
     on an object (an enclosed obstacle spanning less than 1.5 × *min_extent*: the passages
     on either side of a table are no doors) and not within ``SAME_DOOR_M`` of a doorway of
     *part* is cut into the lane raster at once; a region falling into two or more pieces
@@ -529,6 +534,12 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     limit = SAME_DOOR_M / space.res
     beside = _objects(walked.passable.free, space.res, max_extent=1.5 * min_extent)
     inferred = near_rejoined(space)
+    # (the 0.3 m r95 week of the 14 dev plans, σ ≈ 0.12 m: 142 walked doorways split regions,
+    # 85 of them over 1.5 m from a real door, most 0.3-0.67 m wide; with this bound mean best
+    # IoU 0.644 -> 0.651, doorway F1 0.427 -> 0.433, recall +0.008, precision -0.002; at Bat
+    # accuracy and at 0.15 m r95 (σ ≈ 0.06 m: 0.25 m, under the narrowest line, 2 px) nothing
+    # changes)
+    min_width = NOISE_SPREAD_SIGMAS * space.noise
     lines = np.zeros(space.shape, dtype=bool)
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
@@ -537,6 +548,8 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
             continue  # its two sides were merged later: no longer a doorway
         if cp.width > max_width or beside[cp.q1] or beside[cp.q2]:
             continue  # wider than a door, or a passage beside a table
+        if cp.width < min_width:
+            continue  # narrower than the positioning error spreads a lane
         if any(np.hypot(cp.p[0] - q[0], cp.p[1] - q[1]) < limit for q in known):
             continue
         if touches_rejoined(inferred, cp):
