@@ -537,6 +537,29 @@ def test_a_door_lane_widened_by_positioning_noise_still_parts_the_room() -> None
     assert len(topo.doorways) == 3 and all(d.width_m <= 1.5 + 2 * 0.1 for d in topo.doorways)
 
 
+def test_a_lane_narrower_than_the_noise_spreads_it_is_no_door() -> None:
+    from treadmap.topology.pipeline import analyse
+
+    # three rooms walked as grids of lanes 1.05 m apart (too far apart to close into floor at
+    # this noise: no wall is seen), each off the corridor lane by a lane two pixels wide (its
+    # line 0.45 m)
+    free = np.zeros((56, 170), dtype=bool)
+    free[8:10, 27:149] = True
+    for c in (20, 75, 130):
+        free[9:22, c + 12:c + 14] = True
+        for k in range(0, 29, 7):
+            free[22 + k:24 + k, c:c + 30] = True
+            free[22:52, c + k:c + k + 2] = True
+    space = Space(free=free, res=0.15, dwell=free.astype(np.float64))
+    # at 0.1 m error per axis (lanes spread ±0.2 m) they are doors
+    seen = analyse(replace(space, noise=0.1), mode="movement").topology
+    assert sorted(r.kind for r in seen.regions) == ["corridor", "room", "room", "room"]
+    assert [round(d.width_m, 2) for d in seen.doorways] == [0.45] * 3
+    # at 0.12 m a lane that thin is thinner than the error alone makes one (0.48 m): nobody
+    # walked a door there, it is a thread of stray links
+    assert analyse(replace(space, noise=0.12), mode="movement").topology.doorways == []
+
+
 # Linked space round a doorway line of office_c (simulated week, seed 1): the lane passes a
 # wall of blips; the line q1 (8, 9) – p (7, 10) – q2 (5, 10) runs bent along the lane.
 _BENT_LINE_PATCH = """\

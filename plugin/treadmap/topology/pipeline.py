@@ -63,6 +63,7 @@ from treadmap.topology.regions import (
 from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
+    NOISE_SPREAD_SIGMAS,
     apart_from,
     segment_walked_floor,
     split_at_walked_doors,
@@ -178,8 +179,12 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
         pts = wall_confirmed(pts, crossings, space.res, space=space)
         pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
-        # people squeeze through a door: the lanes across it are no wider than the door
-        pts = [c for c in pts if c.width <= door_width]
+        # people squeeze through a door: the lanes across it are no wider than the door. Seen
+        # with error σ they spread about ±2σ, so narrower lanes are no door's, unless a wall is
+        # seen beside them (0.3 m r95 week, σ ≈ 0.12 m: mean best IoU +0.005, doorway F1 +0.011,
+        # recall +0.012, precision and adjacency F1 -0.002; walled ones too: adjacency -0.011)
+        min_width = NOISE_SPREAD_SIGMAS * space.noise
+        pts = [c for c in pts if c.width <= door_width and (c.walled or c.width >= min_width)]
         # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
         pts = seen_narrowings(space, pts)
         # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it

@@ -63,7 +63,9 @@ WALK_GAP_M = 0.9
 SAME_DOOR_M = 1.0
 #: Sighted with error σ per axis, a lane's walked floor spreads about ±2σ round where people
 #: walked, so it is at least this many σ wide: a narrowing of walked floor that is narrower is
-#: the ragged edge of the error, not the jambs of a door (:func:`split_at_walked_doors`).
+#: the ragged edge of the error, not the jambs of a door (:func:`split_at_walked_doors`); so
+#: are narrower lanes of linked space without a wall seen beside them
+#: (:func:`treadmap.topology.pipeline.analyse`).
 NOISE_SPREAD_SIGMAS = 4.0
 
 
