@@ -523,8 +523,6 @@ def test_a_speck_in_the_lane_through_a_door_leaves_the_room_apart() -> None:
 
 
 def test_a_door_lane_widened_by_positioning_noise_still_parts_the_room() -> None:
-    from dataclasses import replace
-
     from treadmap.topology.pipeline import analyse
 
     # lanes 1.5 m wide through each door: their doorway lines (1.65 m) are wider than a door

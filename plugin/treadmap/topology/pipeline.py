@@ -63,8 +63,8 @@ from treadmap.topology.regions import (
 from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
-    NOISE_SPREAD_SIGMAS,
     apart_from,
+    narrowest_lane,
     segment_walked_floor,
     split_at_walked_doors,
     walked_doors,
@@ -183,7 +183,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         # with error σ they spread about ±2σ, so narrower lanes are no door's, unless a wall is
         # seen beside them (0.3 m r95 week, σ ≈ 0.12 m: mean best IoU +0.005, doorway F1 +0.011,
         # recall +0.012, precision and adjacency F1 -0.002; walled ones too: adjacency -0.011)
-        min_width = NOISE_SPREAD_SIGMAS * space.noise
+        min_width = narrowest_lane(space)
         pts = [c for c in pts if c.width <= door_width and (c.walled or c.width >= min_width)]
         # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
         pts = seen_narrowings(space, pts)

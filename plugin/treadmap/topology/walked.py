@@ -65,8 +65,18 @@ SAME_DOOR_M = 1.0
 #: walked, so it is at least this many σ wide: a narrowing of walked floor that is narrower is
 #: the ragged edge of the error, not the jambs of a door (:func:`split_at_walked_doors`); so
 #: are narrower lanes of linked space without a wall seen beside them
-#: (:func:`treadmap.topology.pipeline.analyse`).
+#: (:func:`treadmap.topology.pipeline.analyse`); see :func:`narrowest_lane`.
 NOISE_SPREAD_SIGMAS = 4.0
+
+
+def narrowest_lane(space: Space) -> float:
+    """The narrowest a lane of *space* seen with its positioning noise can be (metres):
+    ``NOISE_SPREAD_SIGMAS`` times ``space.noise``; 0 when the noise is unknown.
+
+    >>> narrowest_lane(Space(free=np.zeros((1, 1), dtype=bool), res=0.15, noise=0.12))
+    0.48
+    """
+    return NOISE_SPREAD_SIGMAS * space.noise
 
 
 def walked_floor(space: Space) -> Space:
@@ -501,7 +511,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     """*part* with its regions split at the doorways of walked floor (module docstring).
 
     Every doorway of the walked floor's map-mode partition no wider than a door and no
-    narrower than ``NOISE_SPREAD_SIGMAS`` times the positioning noise (``space.noise``), not ending
+    narrower than a lane seen with the positioning noise (:func:`narrowest_lane`), not ending
     on an object (an enclosed obstacle spanning less than 1.5 × *min_extent*: the passages
     on either side of a table are no doors) and not within ``SAME_DOOR_M`` of a doorway of
     *part* is cut into the lane raster at once; a region falling into two or more pieces
@@ -541,7 +551,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     # IoU 0.644 -> 0.651, doorway F1 0.427 -> 0.433, recall +0.008, precision -0.002; at Bat
     # accuracy and at 0.15 m r95 (σ ≈ 0.06 m: 0.25 m, under the narrowest line, 2 px) nothing
     # changes)
-    min_width = NOISE_SPREAD_SIGMAS * space.noise
+    min_width = narrowest_lane(space)
     lines = np.zeros(space.shape, dtype=bool)
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
