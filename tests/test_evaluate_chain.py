@@ -142,3 +142,37 @@ def test_coarsen_thins_each_person_and_adds_the_error_asked_for() -> None:
     assert abs(float(np.quantile(r, 0.95)) - 0.3) < 0.01
     assert noisy.equals(coarsen(table, error_r95=0.3, keep_every=1, seed=1))
     assert not noisy.equals(coarsen(table, error_r95=0.3, keep_every=1, seed=2))
+
+
+def test_routine_and_sensor_overrides_are_typed_checked_and_key_their_own_weeks(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # --routine / --sensor: fields converted to their defaults' types, unknown ones refused
+    # by name; a week simulated with them is cached under its own key, while the default
+    # weeks keep the key they had before the options existed (their cache stays valid)
+    import json
+
+    from treadmap.simulate import Routine, SensorModel
+
+    shared_path("floorplans", "ipa")
+    ec = load_chain()
+    assert ec.parse_overrides("model=sfm, speed_max=1.6", Routine) == {"model": "sfm",
+                                                                       "speed_max": 1.6}
+    assert ec.parse_overrides("", SensorModel) == {}
+    with pytest.raises(ValueError, match="rate: not a field of SensorModel"):
+        ec.parse_overrides("rate=4", SensorModel)
+    with pytest.raises(ValueError, match="rate_hz=fast: not a float"):
+        ec.parse_overrides("rate_hz=fast", SensorModel)
+    with pytest.raises(ValueError, match="rate_hz: expected key=value"):
+        ec.parse_overrides("rate_hz", SensorModel)
+    plain = ec.Config(cache=tmp_path)
+    furn = ec.IPA / "lab_ipa_furnitures.png"
+    gt = ec.IPA / "lab_ipa_gt_segmentation.png"
+    key = ec._sha(ec._file_sha(furn), ec._file_sha(gt), ec.code_hash("simulate"),
+                  json.dumps([1, 20, 8.0, 5, 0.05]))
+    assert ec.sightings_path("lab_ipa", plain).name == f"lab_ipa-s1-{key[:16]}.parquet"
+    sfm = ec.Config(cache=tmp_path, routine={"model": "sfm"})
+    fast = ec.Config(cache=tmp_path, sensor={"rate_hz": 4.0})
+    names = {ec.sightings_path("lab_ipa", c).name for c in (plain, sfm, fast)}
+    assert len(names) == 3 and all(n.startswith("lab_ipa-s1-") for n in names)
+    assert ec.main(["--plans", "lab_ipa", "--no-map", "--routine", "walk=fast"]) == 2
+    assert "walk: not a field of Routine" in capsys.readouterr().out

@@ -26,7 +26,14 @@ error in that cell and the run continues.
 Usage::
 
     .venv/bin/python tools/evalchain.py [--plans lab_ipa,office_a] [--jobs 2] [--seed 1]
+        [--routine model=sfm] [--sensor rate_hz=4,error_r95_m=0.15]
         [--no-simulate] [--sightings-dir DIR] [--no-ours] [--no-map] [--json F] [--markdown F]
+
+``--routine`` and ``--sensor`` simulate the weeks with other fields of
+:class:`treadmap.simulate.Routine` (the walking model: ``model=sfm`` is JuPedSim's social force
+model instead of the collision-free speed model) and :class:`treadmap.simulate.SensorModel`
+(rate, positioning error, outliers ...): the chain measured on movement it was not tuned on.
+Such weeks are cached apart from the default ones (their key holds the overrides).
 """
 
 from __future__ import annotations
@@ -152,6 +159,10 @@ class Config:
     simulate: bool = True
     sightings_dir: Path | None = None
     timeout_s: float = 3600.0
+    #: Fields of :class:`treadmap.simulate.Routine` / :class:`~treadmap.simulate.SensorModel`
+    #: that differ from the defaults (:func:`parse_overrides`).
+    routine: dict[str, Any] = field(default_factory=dict)
+    sensor: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -195,6 +206,54 @@ def _run(cmd: list[str], *, timeout: float) -> None:
         raise StageError(f"{stage}: {tail}")
 
 
+def parse_overrides(text: str | None, cls: type) -> dict[str, Any]:
+    """``key=value,key=value`` as fields of dataclass *cls*, each value converted to the type
+    of the field's default.
+
+    >>> from treadmap.simulate import SensorModel
+    >>> parse_overrides("rate_hz=4,error_r95_m=0.15", SensorModel)
+    {'error_r95_m': 0.15, 'rate_hz': 4.0}
+    >>> parse_overrides("speed=2", SensorModel)
+    Traceback (most recent call last):
+    ...
+    ValueError: speed: not a field of SensorModel (one of rate_hz, jitter, ...)
+    """
+    import dataclasses
+
+    if not text:
+        return {}
+    defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+    out: dict[str, Any] = {}
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"{item}: expected key=value")
+        if key not in defaults:
+            names = ", ".join(list(defaults)[:2])
+            raise ValueError(f"{key}: not a field of {cls.__name__} (one of {names}, ...)")
+        kind = type(defaults[key])
+        try:
+            out[key] = (value.strip().lower() in ("1", "true", "yes")) if kind is bool \
+                else kind(value.strip())
+        except ValueError:
+            raise ValueError(f"{key}={value}: not a {kind.__name__}") from None
+    return dict(sorted(out.items()))
+
+
+def sightings_path(plan: str, cfg: Config) -> Path:
+    """Where the simulated week of *plan* for *cfg* is cached (keyed by the plan images, the
+    parameters, any routine/sensor overrides and the simulator's code)."""
+    furn, gt = IPA / f"{plan}_furnitures.png", IPA / f"{plan}_gt_segmentation.png"
+    params: list[Any] = [cfg.seed, cfg.people, cfg.hours, cfg.days, cfg.resolution]
+    if cfg.routine or cfg.sensor:  # default weeks keep the keys they always had
+        params += [cfg.routine, cfg.sensor]
+    key = _sha(_file_sha(furn), _file_sha(gt), code_hash("simulate"), json.dumps(params))
+    return cfg.cache / "sightings" / f"{plan}-s{cfg.seed}-{key[:16]}.parquet"
+
+
 def sightings_file(plan: str, cfg: Config, report: Report) -> Path:
     """Simulated week on the furnished plan (cached by plan images, parameters, code).
 
@@ -209,20 +268,22 @@ def sightings_file(plan: str, cfg: Config, report: Report) -> Path:
             raise StageError(f"n/a: no sightings for {plan} in {cfg.sightings_dir}")
         return found[0]
     furn, gt = IPA / f"{plan}_furnitures.png", IPA / f"{plan}_gt_segmentation.png"
-    key = _sha(_file_sha(furn), _file_sha(gt), code_hash("simulate"),
-               json.dumps([cfg.seed, cfg.people, cfg.hours, cfg.days, cfg.resolution]))
-    out = cfg.cache / "sightings" / f"{plan}-s{cfg.seed}-{key[:16]}.parquet"
+    out = sightings_path(plan, cfg)
     if out.is_file():
         return out
     if not cfg.simulate:
         raise StageError("n/a: no cached simulated week (run without --no-simulate)")
     report(plan, "simulating")
+    from dataclasses import replace
+
     from treadmap.floorplan import load_plan, read_grey
-    from treadmap.simulate import simulate, write_sightings
+    from treadmap.simulate import DEFAULT_ROUTINE, DEFAULT_SENSOR, simulate, write_sightings
 
     try:
         table = simulate(load_plan(furn, resolution=cfg.resolution), truth=read_grey(gt),
-                         people=cfg.people, hours=cfg.hours, days=cfg.days, seed=cfg.seed)
+                         people=cfg.people, hours=cfg.hours, days=cfg.days, seed=cfg.seed,
+                         routine=replace(DEFAULT_ROUTINE, **cfg.routine),
+                         sensor=replace(DEFAULT_SENSOR, **cfg.sensor))
     except Exception as exc:  # noqa: BLE001 - any failure goes into the cell
         raise StageError(f"simulate: {type(exc).__name__}: {exc}") from None
     tmp = out.with_name(out.name + f".{os.getpid()}.tmp.parquet")
@@ -415,7 +476,8 @@ def render(results: dict[str, dict[str, dict[str, Any]]], cfg: Config) -> tuple[
     from rich.table import Table
 
     source = (f"sightings from {cfg.sightings_dir}" if cfg.sightings_dir else
-              f"seed {cfg.seed}, {cfg.days} d × {cfg.people} people × {cfg.hours:g} h")
+              f"seed {cfg.seed}, {cfg.days} d × {cfg.people} people × {cfg.hours:g} h"
+              + "".join(f", {k}={v}" for k, v in {**cfg.routine, **cfg.sensor}.items()))
     table = Table(title=f"make eval — {source}", show_lines=False)
     table.add_column("plan")
     table.add_column("method")
@@ -466,6 +528,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--people", type=int, default=20)
     ap.add_argument("--hours", type=float, default=8.0)
     ap.add_argument("--days", type=int, default=5)
+    ap.add_argument("--routine", help="simulate with these Routine fields, e.g. model=sfm")
+    ap.add_argument("--sensor",
+                    help="simulate with these SensorModel fields, e.g. rate_hz=4,error_r95_m=0.15")
     ap.add_argument("--no-ours", action="store_true", help="skip ours·sightings")
     ap.add_argument("--no-map", action="store_true", help="skip ours·map")
     ap.add_argument("--no-simulate", action="store_true",
@@ -489,9 +554,18 @@ def main(argv: list[str] | None = None) -> int:
             console.print(f"[red]unknown plan(s) {', '.join(unknown)}; dev plans: "
                           f"{', '.join(available)}[/]")
             return 2
+    from treadmap.simulate import Routine, SensorModel
+
+    try:
+        routine = parse_overrides(args.routine, Routine)
+        sensor = parse_overrides(args.sensor, SensorModel)
+    except ValueError as exc:
+        console.print(f"[red]{exc}[/]")
+        return 2
     cfg = Config(seed=args.seed, people=args.people, hours=args.hours, days=args.days,
                  cache=args.cache, run_ours=not args.no_ours, run_map=not args.no_map,
-                 simulate=not args.no_simulate, sightings_dir=args.sightings_dir)
+                 simulate=not args.no_simulate, sightings_dir=args.sightings_dir,
+                 routine=routine, sensor=sensor)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"),

@@ -17,7 +17,7 @@ of record.
 Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
-        [--json rows.json]
+        [--routine model=sfm] [--sensor error_r95_m=0.15] [--json rows.json]
 
 Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
 weeks. To try a variant of the package without touching this checkout, put its ``plugin``
@@ -47,8 +47,21 @@ KEYS = [("precision", "P"), ("recall", "R"), ("mean_iou", "mIoU"), ("door_f1", "
 DISTANCE_BINS_M = (0.5, 1.0, 1.5)
 
 
+#: Routine / SensorModel overrides of the weeks scored (``--routine`` / ``--sensor``, as
+#: ``make eval`` takes them); set by :func:`main` before the workers fork.
+OVERRIDES: dict[str, dict[str, Any]] = {"routine": {}, "sensor": {}}
+
+
 def sightings_of(plan: str, seed: int) -> Path:
-    """The newest simulated week of *plan* for *seed* in the eval cache."""
+    """The simulated week of *plan* for *seed* (and :data:`OVERRIDES`) in the eval cache: the
+    one ``make eval`` simulated, else (copies by ``tools/coarsen.py``) the newest for *seed*."""
+    cfg = ec.Config(seed=seed, **OVERRIDES)
+    exact = ec.sightings_path(plan, cfg)
+    if exact.is_file() or OVERRIDES["routine"] or OVERRIDES["sensor"]:
+        if not exact.is_file():
+            raise SystemExit(f"no simulated week of {plan} (seed {seed}, {OVERRIDES}) in "
+                             f"{exact.parent}: run tools/evalchain.py with the same options first")
+        return exact
     found = sorted((ec.CACHE / "sightings").glob(f"{plan}-s{seed}-*.parquet"),
                    key=lambda p: p.stat().st_mtime)
     if not found:
@@ -163,7 +176,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plans", default="")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--routine", help="weeks simulated with these Routine fields (make eval's)")
+    ap.add_argument("--sensor", help="weeks simulated with these SensorModel fields")
     a = ap.parse_args(argv)
+    from treadmap.simulate import Routine, SensorModel
+
+    OVERRIDES["routine"] = ec.parse_overrides(a.routine, Routine)
+    OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
         rows = list(ex.map(run_plan, [(p, a.seed) for p in plans]))
