@@ -38,7 +38,8 @@ def sample_topology() -> Topology:
         ],
         doorways=[
             Doorway(id="d1", line=LineString([(3.0, 1.0), (3.0, 2.0)]), width_m=1.0,
-                    clearance_m=0.5, connects=("r1", "r2"), confidence=0.9, flow=12.0),
+                    clearance_m=0.5, connects=("r1", "r2"), confidence=0.9, flow=12.0,
+                    found_by="bridge"),
         ],
         objects=[
             SpaceObject(id="o1", polygon=box(5, 1, 6, 2), kind="table", size_m=(1.0, 1.0),
@@ -101,6 +102,7 @@ def test_export_is_byte_identical(tmp_path: Path) -> None:
         (lambda d: d["features"][3]["properties"].update(connects=["r1"]), "features/3"),
         (lambda d: d["features"][0]["geometry"].update(type="LineString"), "features/0"),
         (lambda d: d.update(type="Feature"), "type"),
+        (lambda d: d["features"][3]["properties"].update(found_by="guess"), "features/3"),
     ],
 )
 def test_invalid_documents_are_rejected_with_their_path(mutate, where: str) -> None:
@@ -145,3 +147,22 @@ def test_cli_export_without_epoch_is_a_clear_error(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["--state", str(tmp_path / "state"), "export", "--format",
                                    "shp", "--out", str(tmp_path / "x.shp")])
     assert res.exit_code != 0
+
+
+def test_a_doorway_says_what_found_it_and_keeps_it_through_the_state() -> None:
+    # found_by names the evidence that proposed the doorway (treadmap.topology.critical.SOURCES):
+    # exported when known, omitted when not (older topologies), kept by the epoch state
+    from dataclasses import replace
+
+    from treadmap.state import topology_from_dict, topology_to_dict
+    from treadmap.topology.critical import SOURCES
+
+    topo = sample_topology()
+    props = to_geojson(topo)["features"][3]["properties"]
+    assert props["found_by"] == "bridge" and "bridge" in SOURCES
+    assert topology_from_dict(topology_to_dict(topo)).doorways[0].found_by == "bridge"
+    topo.doorways[0] = replace(topo.doorways[0], found_by="")
+    assert "found_by" not in to_geojson(topo)["features"][3]["properties"]
+    stored = topology_to_dict(topo)
+    assert "found_by" not in stored["doorways"][0]
+    assert topology_from_dict(stored).doorways[0].found_by == ""

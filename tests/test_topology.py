@@ -149,6 +149,7 @@ def test_two_rooms_and_a_door_map_mode() -> None:
     assert 0.7 <= d.width_m <= 1.1
     assert d.clearance_m <= 0.75
     assert set(d.connects) == {r.id for r in topo.regions}
+    assert d.found_by == "clearance"  # the paper's critical point: a clearance minimum
     for r in topo.regions:
         assert r.area_m2 == pytest.approx(16.0, rel=0.08)
         assert r.kind == "room"
@@ -299,6 +300,7 @@ def test_movement_two_rooms_and_a_door() -> None:
     assert len(topo.doorways) >= 1
     door = min(topo.doorways, key=lambda d: abs(d.midpoint[0] - 4.32))
     assert abs(door.midpoint[0] - 4.32) < 0.5 and abs(door.midpoint[1] - 2.25) < 0.6
+    assert door.found_by == "bridge"  # the lane through the door cuts the second room off
 
 
 def test_movement_is_byte_identical() -> None:
@@ -1029,6 +1031,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
     for d, x in zip(sorted(topo.doorways, key=lambda d: d.midpoint[0]), (6.15, 13.65),
                     strict=True):
         assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.6) < 0.1, d.midpoint
+        assert d.found_by == "wall", d.found_by
 
 
 def _office_walked_once(band: bool) -> np.ndarray:

@@ -10,7 +10,8 @@ rooms-entered metrics of ``make eval`` and where the mean IoU is lost:
 * *split* — the room's best segment covers less than 75 % of it;
 * *merged* — more than 25 % of its best segment lies outside it;
 
-and predicted doorways by distance to the nearest GT doorway. Its figures equal ``make eval``'s
+and predicted doorways by distance to the nearest GT doorway, in all and by the evidence that
+proposed them (``found_by``). Its figures equal ``make eval``'s
 for the same code and week (same sightings, settings and scorer); ``make eval`` stays the figure
 of record.
 
@@ -38,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import evalchain as ec  # noqa: E402
@@ -160,10 +162,16 @@ def run_plan(args: tuple[str, int]) -> dict[str, Any]:
                            **ec._metrics(entered)}
     gt = np.array([(d.x, d.y) for d in truth.doorways], dtype=float).reshape(-1, 2)
     hist = [0] * (len(DISTANCE_BINS_M) + 1)
+    by_source: dict[str, list[int]] = {}
+    found_by = {d.id: d.found_by for d in topo.doorways}
     for d in prediction.doorways or []:
         dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
-        hist[int(np.searchsorted(DISTANCE_BINS_M, dist))] += 1
+        b = int(np.searchsorted(DISTANCE_BINS_M, dist))
+        hist[b] += 1
+        src = found_by.get(d.id) or "?"
+        by_source.setdefault(src, [0] * (len(DISTANCE_BINS_M) + 1))[b] += 1
     row["door_distance_hist"] = hist
+    row["door_distance_by_source"] = by_source
     row["door_counts"] = {k: [entered[k][n] for n in ("n_truth", "n_predicted", "matched")]
                           for k in ("doorways", "doorways_1m")}
     row["losses"] = losses(truth, prediction, graded_rooms(truth, sightings))
@@ -201,6 +209,13 @@ def main(argv: list[str] | None = None) -> int:
     print("doorways by distance to the nearest GT doorway: "
           + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
               ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], hist, strict=True)))
+    sources: dict[str, npt.NDArray[np.int64]] = {}
+    for r in rows:
+        for src, h in r["door_distance_by_source"].items():
+            sources[src] = sources.get(src, np.zeros(len(h), dtype=np.int64)) + np.asarray(h)
+    for src in sorted(sources, key=lambda s: (-int(sources[s].sum()), s)):
+        print(f"  found by {src:9s} " + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
+            ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], sources[src], strict=True)))
     counts = np.sum([r["door_counts"]["doorways"] for r in rows], axis=0)
     within1 = np.sum([r["door_counts"]["doorways_1m"] for r in rows], axis=0)
     print(f"graded GT doorways {int(counts[0])}, predicted {int(counts[1])}, matched "

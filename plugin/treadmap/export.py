@@ -8,7 +8,8 @@ convention) — whose features carry ``properties.feature_type``:
     Polygon/MultiPolygon; ``id``, ``area_m2``, ``kind`` (room|corridor|unknown), ``label``.
 ``doorway``
     LineString across the opening; ``id``, ``width_m``, ``clearance_m``, ``connects``
-    [regionId, regionId], ``confidence``.
+    [regionId, regionId], ``confidence``; ``found_by`` (when known) names the evidence that
+    proposed it (:data:`treadmap.topology.critical.SOURCES`).
 ``object``
     Polygon; ``id``, ``kind`` (e.g. table|obstacle), ``size_m`` [w, h].
 
@@ -129,6 +130,7 @@ def to_geojson(topology: Topology, *, crs_note: str = DEFAULT_CRS_NOTE) -> dict[
                 "connects": [str(d.connects[0]), str(d.connects[1])],
                 "confidence": _num(min(max(d.confidence, 0.0), 1.0)),
                 "flow": _num(max(d.flow, 0.0)),
+                **({"found_by": d.found_by} if d.found_by else {}),
             },
         })
     for o in topology.objects:

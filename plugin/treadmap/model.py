@@ -110,6 +110,8 @@ class Doorway:
     connects: tuple[str, str]
     confidence: float = 1.0
     flow: float = 0.0
+    #: What proposed it (:data:`treadmap.topology.critical.SOURCES`; "" when not known).
+    found_by: str = ""
 
     @property
     def midpoint(self) -> tuple[float, float]:

@@ -301,6 +301,7 @@ def _apply_split(work: _Work, d: Decision, min_iou: float) -> Applied:
             work.doorways.append(Doorway(
                 id=f"{r.id}/cut", line=opening, width_m=float(opening.length),
                 clearance_m=float(opening.length) / 2.0, connects=ids, confidence=1.0,
+                found_by="operator",
             ))
             return Applied(d, "applied", ids)
     inside = [x for x in work.regions if _covered(x.polygon, geom) >= 0.9]

@@ -103,6 +103,7 @@ def topology_to_dict(topo: Topology) -> dict[str, Any]:
                 "connects": list(d.connects),
                 "confidence": _r(d.confidence),
                 "flow": _r(d.flow),
+                **({"found_by": d.found_by} if d.found_by else {}),
             }
             for d in sorted(topo.doorways, key=lambda d: d.id)
         ],
@@ -174,6 +175,7 @@ def topology_from_dict(data: dict[str, Any]) -> Topology:
                 connects=(d["connects"][0], d["connects"][1]),
                 confidence=d.get("confidence", 1.0),
                 flow=d.get("flow", 0.0),
+                found_by=d.get("found_by", ""),
             )
             for d in data["doorways"]
         ],

@@ -19,6 +19,16 @@ from skimage.draw import line as draw_line
 from treadmap.topology.skeleton import Skeleton
 from treadmap.topology.space import BoolArray
 
+#: What proposed a critical line (``CriticalPoint.source``, a doorway's ``found_by``):
+#: ``clearance`` a clearance minimum of the skeleton (the paper's critical point, §5); map mode
+#: ``wall`` a line joining two wall ends and ``mouth`` the mouth of a side space; movement mode
+#: ``bridge`` a lane whose removal cuts off a room, ``pair`` one of two lanes that do
+#: (a 2-edge cut), ``walked`` a passage of walked floor that does, ``wall`` a lane leaving a
+#: corridor through the straight edge of its walked floor, ``gap`` trusted links across a dead
+#: spot between two pieces of seen space, ``split`` a doorway of the walked floor's map-mode
+#: segmentation; ``operator`` a doorway an operator's split decision drew.
+SOURCES = ("clearance", "wall", "mouth", "bridge", "pair", "walked", "gap", "split", "operator")
+
 
 @dataclass(slots=True)
 class CriticalPoint:
@@ -32,6 +42,8 @@ class CriticalPoint:
     ``walled`` marks one where a lane leaves a corridor through a wall
     (:func:`treadmap.topology.walked.wall_crossings`,
     :func:`~treadmap.topology.walked.wall_confirmed`): its region stays however small too.
+    ``source`` names the evidence that proposed the line (:data:`SOURCES`); it becomes the
+    doorway's ``found_by``.
     """
 
     p: tuple[int, int]
@@ -43,6 +55,7 @@ class CriticalPoint:
     edge: tuple[int, int, int]
     seated: bool = False
     walled: bool = False
+    source: str = "clearance"
 
 
 def _second_obstacle(free: BoolArray, p: tuple[int, int], q1: tuple[int, int],

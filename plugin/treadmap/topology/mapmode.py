@@ -199,7 +199,7 @@ def centre_doorway(free: npt.NDArray[np.bool_], c: CriticalPoint, res: float) ->
         return c
     return CriticalPoint(p=p, q1=(c.q1[0] + oj, c.q1[1] + oi), q2=(c.q2[0] + oj, c.q2[1] + oi),
                          clearance=c.clearance, width=c.width, prominence=c.prominence,
-                         edge=c.edge)
+                         edge=c.edge, source=c.source)
 
 
 def map_partition(space: Space, *, settings: TopologySettings | None = None,

@@ -55,7 +55,7 @@ def _mouth_line(contact: npt.NDArray[np.bool_], off: tuple[int, int],
     p = (int(mid[0]) + off[0], int(mid[1]) + off[1])
     return CriticalPoint(p=p, q1=q1, q2=q2, clearance=clearance,
                          width=float(np.hypot(a[0] - b[0], a[1] - b[1])) * res, prominence=0.0,
-                         edge=(-1, -1, -1))
+                         edge=(-1, -1, -1), source="mouth")
 
 
 def body_of(region: npt.NDArray[np.bool_], clearance_px: npt.NDArray[np.float64],

@@ -338,7 +338,7 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
     for length, a, b in lines:
         mid = ((a[0] + b[0]) // 2, (a[1] + b[1]) // 2)
         cp = CriticalPoint(p=mid, q1=a, q2=b, clearance=length / 2, width=length,
-                           prominence=0.0, edge=(-1, -1, -1))
+                           prominence=0.0, edge=(-1, -1, -1), source="wall")
         sides = region_sides(pieces, cp)
         if sides is None or parent_room[sides[0]] != parent_room[sides[1]]:
             continue
@@ -386,7 +386,7 @@ def wall_cuts(space: Space, part: Partition, *, min_room_area: float) -> Partiti
             continue
         kept.append(mid)
         extra.append(CriticalPoint(p=mid, q1=a, q2=b, clearance=length / 2, width=length,
-                                   prominence=0.0, edge=(-1, -1, -1)))
+                                   prominence=0.0, edge=(-1, -1, -1), source="wall"))
     return repartition(part, new, extra)
 
 

@@ -895,7 +895,7 @@ def gap_doors(
         q2 = (j + di * half, i - dj * half)
         cp = CriticalPoint(p=(j, i), q1=q1, q2=q2,
                            clearance=float(space.res * half), width=float(2 * half * space.res),
-                           prominence=0.0, edge=(-1, -1, -1))
+                           prominence=0.0, edge=(-1, -1, -1), source="gap")
         out.append((key[0], key[1], cp))
     return out
 

@@ -163,16 +163,18 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     if mode == "movement":
         # the lanes closed into walked floor: it narrows at a door, where the door is placed
         lanes_floor = walked_floor(space)
-        pts = bridge_doors(g, skel, space, max_width=door_width,
-                           floor_clearance=clearance_field(lanes_floor.free, space.res)[0])
+        pts = _found_by(bridge_doors(
+            g, skel, space, max_width=door_width,
+            floor_clearance=clearance_field(lanes_floor.free, space.res)[0]), "bridge")
         bridged = [c.p for c in pts]
         # a pair's doorway this near a bridge's is that door again (seeds 1 / 2: doorway F1
         # +0.007 / +0.012 against 0.5 m)
-        pts += apart_from(pair_doors(g, skel, space, max_width=door_width), pts,
-                          NESTED_DOOR_M / space.res)
+        pts += apart_from(_found_by(pair_doors(g, skel, space, max_width=door_width), "pair"),
+                          pts, NESTED_DOOR_M / space.res)
         # rooms entered by several lanes through one door: one passage of walked floor
-        pts += walked_doors(space, pts, max_width=door_width, min_area_m2=min_room_area,
-                            rooms_at=bridged, floor=lanes_floor)
+        pts += _found_by(walked_doors(space, pts, max_width=door_width,
+                                      min_area_m2=min_room_area, rooms_at=bridged,
+                                      floor=lanes_floor), "walked")
         # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
         # a doorway found there already moves into the wall and keeps its room however small,
         # others are new doorways
@@ -244,6 +246,11 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
     return res
+
+
+def _found_by(points: Iterable[CriticalPoint], source: str) -> list[CriticalPoint]:
+    """*points* marked as proposed by *source* (:data:`~treadmap.topology.critical.SOURCES`)."""
+    return [replace(c, source=source) for c in points]
 
 
 def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
@@ -524,7 +531,7 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         did = _unique_id("D", *mid, seen)
         doorways.append(Doorway(id=did, line=LineString([q1, mid, q2]), width_m=p.width,
                                 clearance_m=p.clearance, connects=(min(a, b), max(a, b)),
-                                confidence=cut.confidence, flow=cut.flow))
+                                confidence=cut.confidence, flow=cut.flow, found_by=p.source))
     objects: list[SpaceObject] = []
     for o in res.objects:
         oid = _unique_id("O", *o.centre, seen)

@@ -406,7 +406,7 @@ def wall_crossings(space: Space, *, max_width: float,
                 width = float(hi - lo + 2) * res
                 found.append(CriticalPoint(p=pts[0], q1=pts[1], q2=pts[2], clearance=width / 2,
                                            width=width, prominence=0.0, edge=(-1, -1, -1),
-                                           walled=True))
+                                           walled=True, source="wall"))
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
     return found
 
@@ -568,7 +568,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
             continue  # on floor rejoined from links, where no narrowing was seen
         rr, cc = line_pixels(cp, space.shape)
         lines[rr, cc] = True
-        found.append(cp)
+        found.append(replace(cp, source="split"))
     if not found:
         return part
     rooms = part.rooms.copy()
