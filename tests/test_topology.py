@@ -301,6 +301,11 @@ def test_movement_two_rooms_and_a_door() -> None:
     door = min(topo.doorways, key=lambda d: abs(d.midpoint[0] - 4.32))
     assert abs(door.midpoint[0] - 4.32) < 0.5 and abs(door.midpoint[1] - 2.25) < 0.6
     assert door.found_by == "bridge"  # the lane through the door cuts the second room off
+    # movement mode: the confidence is the measured share of such doorways at a real door
+    from treadmap.topology.pipeline import DOOR_CONFIDENCE
+
+    assert door.confidence == DOOR_CONFIDENCE["bridge"]
+    assert max(DOOR_CONFIDENCE, key=DOOR_CONFIDENCE.__getitem__) == "wall"
 
 
 def test_movement_is_byte_identical() -> None:
@@ -1032,6 +1037,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
                     strict=True):
         assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.6) < 0.1, d.midpoint
         assert d.found_by == "wall", d.found_by
+        assert d.confidence == 0.8
 
 
 def _office_walked_once(band: bool) -> np.ndarray:

@@ -91,6 +91,13 @@ MIN_OBJECT_FILL = 0.6
 SAME_OPENING_M = 0.5
 #: Regions longer than this many widths (area / width²) are corridors.
 CORRIDOR_ELONGATION = 4.0
+#: Movement mode: a doorway's confidence by what found it (``found_by``): the share of the
+#: doorways of that kind lying within 0.5 m of a real door, pooled over three simulated weeks
+#: of the 14 dev plans (seeds 1 and 2, and seed 1 under the social force model; 1,446
+#: doorways). The kinds rank alike in each week: a lane through a wall line is surest, a
+#: 2-edge cut least sure.
+DOOR_CONFIDENCE = {"wall": 0.8, "gap": 0.58, "bridge": 0.55, "walked": 0.34, "split": 0.3,
+                   "pair": 0.24}
 
 
 @dataclass(slots=True)
@@ -529,9 +536,11 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         q1, q2 = _xy(space, p.q1), _xy(space, p.q2)
         mid = _xy(space, p.p)
         did = _unique_id("D", *mid, seen)
+        confidence = DOOR_CONFIDENCE.get(p.source, cut.confidence) if mode == "movement" \
+            else cut.confidence
         doorways.append(Doorway(id=did, line=LineString([q1, mid, q2]), width_m=p.width,
                                 clearance_m=p.clearance, connects=(min(a, b), max(a, b)),
-                                confidence=cut.confidence, flow=cut.flow, found_by=p.source))
+                                confidence=confidence, flow=cut.flow, found_by=p.source))
     objects: list[SpaceObject] = []
     for o in res.objects:
         oid = _unique_id("O", *o.centre, seen)
