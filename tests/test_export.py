@@ -160,6 +160,10 @@ def test_a_doorway_says_what_found_it_and_keeps_it_through_the_state() -> None:
     topo = sample_topology()
     props = to_geojson(topo)["features"][3]["properties"]
     assert props["found_by"] == "bridge" and "bridge" in SOURCES
+    # the schema's list is the package's
+    sch = json.loads(schema("export", ".schema.json"))
+    assert tuple(sch["$defs"]["doorway"]["properties"]["properties"]["properties"]["found_by"]
+                 ["enum"]) == SOURCES
     assert topology_from_dict(topology_to_dict(topo)).doorways[0].found_by == "bridge"
     topo.doorways[0] = replace(topo.doorways[0], found_by="")
     assert "found_by" not in to_geojson(topo)["features"][3]["properties"]

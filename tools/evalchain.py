@@ -51,7 +51,7 @@ import time
 import traceback
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from functools import cache
 from multiprocessing import Manager
 from pathlib import Path
@@ -218,11 +218,10 @@ def parse_overrides(text: str | None, cls: type) -> dict[str, Any]:
     ...
     ValueError: speed: not a field of SensorModel (one of rate_hz, jitter, ...)
     """
-    import dataclasses
-
     if not text:
         return {}
-    defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+    instance = cls()
+    defaults = {f.name: getattr(instance, f.name) for f in fields(cls)}
     out: dict[str, Any] = {}
     for item in (t.strip() for t in text.split(",")):
         if not item:
@@ -274,8 +273,6 @@ def sightings_file(plan: str, cfg: Config, report: Report) -> Path:
     if not cfg.simulate:
         raise StageError("n/a: no cached simulated week (run without --no-simulate)")
     report(plan, "simulating")
-    from dataclasses import replace
-
     from treadmap.floorplan import load_plan, read_grey
     from treadmap.simulate import DEFAULT_ROUTINE, DEFAULT_SENSOR, simulate, write_sightings
 

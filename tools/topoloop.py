@@ -47,6 +47,7 @@ import evalchain as ec  # noqa: E402
 KEYS = [("precision", "P"), ("recall", "R"), ("mean_iou", "mIoU"), ("door_f1", "door F1"),
         ("adjacency_f1", "adj F1")]
 DISTANCE_BINS_M = (0.5, 1.0, 1.5)
+BIN_LABELS = ("<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m")
 
 
 #: Routine / SensorModel overrides of the weeks scored (``--routine`` / ``--sensor``, as
@@ -59,11 +60,11 @@ def sightings_of(plan: str, seed: int) -> Path:
     one ``make eval`` simulated, else (copies by ``tools/coarsen.py``) the newest for *seed*."""
     cfg = ec.Config(seed=seed, **OVERRIDES)
     exact = ec.sightings_path(plan, cfg)
-    if exact.is_file() or OVERRIDES["routine"] or OVERRIDES["sensor"]:
-        if not exact.is_file():
-            raise SystemExit(f"no simulated week of {plan} (seed {seed}, {OVERRIDES}) in "
-                             f"{exact.parent}: run tools/evalchain.py with the same options first")
+    if exact.is_file():
         return exact
+    if OVERRIDES["routine"] or OVERRIDES["sensor"]:
+        raise SystemExit(f"no simulated week of {plan} (seed {seed}, {OVERRIDES}) in "
+                         f"{exact.parent}: run tools/evalchain.py with the same options first")
     found = sorted((ec.CACHE / "sightings").glob(f"{plan}-s{seed}-*.parquet"),
                    key=lambda p: p.stat().st_mtime)
     if not found:
@@ -208,14 +209,14 @@ def main(argv: list[str] | None = None) -> int:
     print("IoU lost over all graded rooms: " + ", ".join(f"{k} {v:.1f}" for k, v in total.items()))
     print("doorways by distance to the nearest GT doorway: "
           + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
-              ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], hist, strict=True)))
+              BIN_LABELS, hist, strict=True)))
     sources: dict[str, npt.NDArray[np.int64]] = {}
     for r in rows:
         for src, h in r["door_distance_by_source"].items():
             sources[src] = sources.get(src, np.zeros(len(h), dtype=np.int64)) + np.asarray(h)
     for src in sorted(sources, key=lambda s: (-int(sources[s].sum()), s)):
         print(f"  found by {src:9s} " + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
-            ["<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m"], sources[src], strict=True)))
+            BIN_LABELS, sources[src], strict=True)))
     counts = np.sum([r["door_counts"]["doorways"] for r in rows], axis=0)
     within1 = np.sum([r["door_counts"]["doorways_1m"] for r in rows], axis=0)
     print(f"graded GT doorways {int(counts[0])}, predicted {int(counts[1])}, matched "
