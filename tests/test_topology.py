@@ -1104,6 +1104,51 @@ def test_a_room_found_only_at_a_wall_line_stays_however_small() -> None:
     assert abs(door.midpoint[0] - 9.15) < 0.2 and abs(door.midpoint[1] - 2.6) < 0.1, door
 
 
+def _turned_band(deg: float, n: int = 170) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A corridor band 1.5 m deep and 18 m long along a wall at *deg* degrees, walked solid,
+    and a lane 1-2 pixels wide leaving it through the wall for 1.5 m (0.15 m pixels about the
+    centre): the raster and each pixel's position along and across the wall (pixels)."""
+    jj, ii = np.mgrid[0:n, 0:n].astype(np.float64) - n // 2
+    t = np.radians(deg)
+    along = ii * np.cos(t) + jj * np.sin(t)
+    across = jj * np.cos(t) - ii * np.sin(t)
+    free = (np.abs(along) <= 60) & (across >= -10) & (across < 0)
+    free |= (np.abs(along) < 1.0) & (across >= 0) & (across < 10)
+    return free, along, across
+
+
+@pytest.mark.parametrize("deg", [0.0, 7.0, 18.0, 36.0, 45.0, 54.0, 72.0, 99.0, 162.0, 243.0,
+                                 315.0])
+def test_a_wall_at_any_angle_is_crossed_once_just_past_the_band(deg: float) -> None:
+    """Walls run at any angle (a pentagonal building, a diagonal wing): the lane leaving the
+    band is found crossing it once, 0.15-0.6 m past the band's edge (the setback into the
+    wall), across the lane (under 0.75 m: the lane and a pixel either side), whether the wall
+    runs along the raster or between its axes (the turned views)."""
+    from treadmap.topology.walked import wall_crossings
+
+    free, along, across = _turned_band(deg)
+    found = wall_crossings(Space(free=free, res=0.15), max_width=1.5)
+    assert len(found) == 1, [(c.p, c.width) for c in found]
+    [c] = found
+    assert 1.0 <= across[c.p] <= 4.0 and abs(along[c.p]) <= 1.5, (across[c.p], along[c.p])
+    assert c.walled and c.source == "wall" and c.width <= 0.75
+    for q in (c.q1, c.q2):  # the line ends on the lane's sides, off the lanes
+        assert not free[q] and np.hypot(q[0] - c.p[0], q[1] - c.p[1]) <= 3.0
+
+
+def test_an_office_off_an_oblique_corridor_is_a_room_of_its_own() -> None:
+    """The corridor and office of the test above, the wall at 36°: movement mode parts them
+    at that wall, as it does where the wall runs along the raster."""
+    from treadmap.topology.pipeline import analyse
+
+    free, _along, across = _turned_band(36.0)
+    topo = analyse(Space(free=free, res=0.15, dwell=free.astype(np.float64)),
+                   mode="movement").topology
+    assert len(topo.regions) == 2 and len(topo.doorways) == 1, [
+        (r.id, r.area_m2) for r in topo.regions]
+    assert topo.doorways[0].found_by == "wall"
+
+
 def test_a_doorway_near_a_wall_crossing_moves_into_the_wall() -> None:
     """A doorway placed 0.75 m into the office (where another stage read the lanes) moves to
     the wall crossing's line 0.3 m past the band's edge; one farther than a metre, one whose

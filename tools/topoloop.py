@@ -174,7 +174,7 @@ def run_plan(args: tuple[str, int]) -> dict[str, Any]:
     row["door_distance_hist"] = hist
     row["door_distance_by_source"] = by_source
     row["door_counts"] = {k: [entered[k][n] for n in ("n_truth", "n_predicted", "matched")]
-                          for k in ("doorways", "doorways_1m")}
+                          for k in ("doorways", "doorways_1m", "adjacency")}
     row["losses"] = losses(truth, prediction, graded_rooms(truth, sightings))
     return row
 
@@ -221,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     within1 = np.sum([r["door_counts"]["doorways_1m"] for r in rows], axis=0)
     print(f"graded GT doorways {int(counts[0])}, predicted {int(counts[1])}, matched "
           f"{int(counts[2])} within 0.5 m, {int(within1[2])} within 1 m")
+    adj = np.sum([r["door_counts"]["adjacency"] for r in rows], axis=0)
+    print(f"room-graph edges: GT {int(adj[0])}, predicted {int(adj[1])}, both {int(adj[2])}")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0

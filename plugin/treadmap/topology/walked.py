@@ -21,7 +21,7 @@ lane into it is a spur of the corridor like any lane to a place where people sta
 people walking along a corridor cover its floor up to its walls, so the corridor's walked
 floor is a band with straight edges, and a lane leaving the band through its edge passes a
 wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
-continuations, :mod:`treadmap.topology.mapmode_walls`). On the 14 dev plans it adds
+continuations, :mod:`treadmap.topology.mapmode_walls`), whatever the angle of the wall. On the 14 dev plans it adds
 +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). The room it
 leads into stays however small its lanes are, as a seated room does (also where another stage
 found the doorway there already and the crossing confirms it, :func:`wall_confirmed`), and is
@@ -231,41 +231,62 @@ BEYOND_M = 1.0
 #: 0.15 m: doorway F1 +0.003 / -0.003; 0.3 m: +0.007 / +0.005 (mean IoU +0.001 / +0.004,
 #: adjacency F1 -0.002 / +0.005); 0.45 m: +0.009 / 0.000 (mean IoU 0.000 / +0.002).
 WALL_SETBACK_M = 0.3
+#: Walls at other angles are looked for in views of the raster turned by multiples of this
+#: (degrees): a wall within half a step of a view's rows or columns drifts by at most
+#: ``OBLIQUE_EDGE_M`` · tan 7.5° ≈ 0.26 m along its edge, within ``EDGE_JAG_PX`` pixels at
+#: the 0.15 m raster.
+OBLIQUE_STEP_DEG = 15.0
+#: In a turned view the band's edge must run straight this far on both sides of the lane
+#: (metres, twice ``EDGE_M``): turning by nearest pixel jags every edge, and five more views
+#: give the edge of walked floor more chances to look straight by accident — an open hall
+#: walked along its diagonals (Freiburg 101). On the 14 dev plans (seed 1) 1.0 m gave mean
+#: best IoU +0.012 but doorway F1 -0.018, recall -0.010; 2.0 m adds only the walls of the
+#: pentagonal office_e and one of lab_d.
+OBLIQUE_EDGE_M = 2.0
 
 
-def _run_up(w: npt.NDArray[np.bool_]) -> npt.NDArray[np.int32]:
-    """Free pixels of *w* in a straight run from each pixel towards row 0 (0 where occupied)."""
-    out = np.zeros(w.shape, np.int32)
-    prev = np.zeros(w.shape[1], np.int32)
-    for j in range(w.shape[0]):
-        prev = np.where(w[j], prev + 1, 0)
-        out[j] = prev
+def _run_up(w: npt.NDArray[np.bool_], n: int) -> npt.NDArray[np.bool_]:
+    """Free pixels of *w* from which a straight run of *n* free pixels (itself included) goes
+    towards row 0."""
+    out = w.copy()
+    for k in range(1, n):
+        out[k:] &= w[:-k]
+        out[:k] = False
     return out
 
 
-def _reach_down(w: npt.NDArray[np.bool_]) -> npt.NDArray[np.int32]:
-    """Rows of the longest 8-connected path of free pixels from each pixel away from row 0: how
-    far a lane, straight or slanting, runs on from there."""
-    ny, nx_ = w.shape
-    out = np.zeros((ny + 1, nx_ + 2), np.int32)
-    for j in range(ny - 1, -1, -1):
-        below = out[j + 1]
-        nb = np.maximum(np.maximum(below[:-2], below[1:-1]), below[2:])
-        out[j, 1:-1] = np.where(w[j], nb + 1, 0)
-    return out[:ny, 1:-1]
+def _reach_down(w: npt.NDArray[np.bool_], n: int) -> npt.NDArray[np.bool_]:
+    """Free pixels of *w* from which an 8-connected path of free pixels runs on for *n* rows
+    (itself included) away from row 0: a lane, straight or slanting, goes on from there.
+
+    >>> w = np.zeros((6, 5), dtype=bool)
+    >>> w[1, 2] = w[2, 1] = w[3, 2] = w[4, 3] = True       # a slanting lane, 4 rows
+    >>> np.argwhere(_reach_down(w, 4)).tolist(), np.argwhere(_reach_down(w, 5)).tolist()
+    ([[1, 2]], [])
+    """
+    out = w.copy()
+    for _ in range(1, n):
+        below = np.zeros_like(out)
+        below[:-1] = out[1:]
+        near = below.copy()
+        near[:, 1:] |= below[:, :-1]
+        near[:, :-1] |= below[:, 1:]
+        out = w & near
+    return out
 
 
-def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int) -> list[tuple[int, int, int]]:
+def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int,
+               edge_m: float = EDGE_M) -> list[tuple[int, int, int]]:
     """``(j, a, b)``: lanes crossing, between columns ``a`` and ``b``, a straight edge of a
-    band of walked floor *w* at row ``j``, the band on the side of row 0
-    (:func:`wall_line_doors`)."""
+    band of walked floor *w* at row ``j``, the band on the side of row 0, the edge straight
+    for *edge_m* on both sides (:func:`wall_line_doors`)."""
     ny, nx_ = w.shape
-    band, side = int(round(BAND_M / res)), int(round(EDGE_M / res))
+    band, side = int(round(BAND_M / res)), int(round(edge_m / res))
     beyond = int(round(BEYOND_M / res))
     if ny < 2 * EDGE_JAG_PX + 1 or nx_ < 2 * side + 1:
         return []
-    deep = _run_up(w) >= band
-    reach = _reach_down(w)
+    deep = _run_up(w, band)
+    onward = _reach_down(w, beyond)
     jag = EDGE_JAG_PX
     js = np.arange(jag, ny - jag)
     near = np.zeros((len(js), nx_), bool)
@@ -274,7 +295,7 @@ def _crossings(w: npt.NDArray[np.bool_], res: float, max_px: int) -> list[tuple[
     # an edge: the band just before the line, nothing walked just after it
     edge = near & ~w[js + 1] & ~w[js + 2]
     # a crossing: walked floor through the line that runs on beyond it
-    cross = w[js] & w[js + 1] & w[js + 2] & (reach[js + 1] >= beyond)
+    cross = w[js] & w[js + 1] & w[js + 2] & onward[js + 1]
     pad = np.zeros((len(js), 1), bool)
     step = np.diff(np.hstack([pad, cross, pad]).astype(np.int8), axis=1)
     rows_a, a = np.nonzero(step == 1)
@@ -311,7 +332,8 @@ def wall_line_doors(space: Space, known: Sequence[CriticalPoint], *, max_width: 
     ``BAND_M`` deep, its edge straight (within ``EDGE_JAG_PX`` pixels) for ``EDGE_M`` on both
     sides of the lane along ``EDGE_SHARE`` of that, the lane no wider than *max_width* at the
     line and reaching ``BEYOND_M`` past it. Edges are looked for along the raster's rows and
-    columns, facing all four ways (walls of most buildings run so). The doorway line runs
+    columns, facing all four ways (walls of most buildings run so), then at other angles in
+    turned views (:func:`wall_crossings`). The doorway line runs
     along the edge, set back ``WALL_SETBACK_M`` past it into the wall, across the lane of
     *space* there; doorways within ``SAME_DOOR_M`` of one in
     *known* or of one found before (in pixel order) are the same door. *floor* is
@@ -361,20 +383,62 @@ def wall_crossings(space: Space, *, max_width: float,
     lane enters stays however small, as where a crossing confirms another stage's doorway
     (:func:`wall_confirmed`). Seeds 1 / 2 against unwalled new doorways: mean IoU +0.003 /
     +0.003, adjacency F1 +0.005 / +0.001, doorway F1 +0.001 / +0.001, recall -0.003 /
-    -0.002 (a crossing inside a room walked solid near its door keeps a sliver)."""
+    -0.002 (a crossing inside a room walked solid near its door keeps a sliver).
+
+    Edges along the raster's rows and columns come first. Walls at other angles (a pentagonal
+    building, a diagonal wing) are looked for in views turned by ``OBLIQUE_STEP_DEG`` at a
+    time (:func:`_turned_crossings`), with edges straight for ``OBLIQUE_EDGE_M``; a crossing
+    found there within ``SAME_DOOR_M`` of one found before is that one again. On the 14 dev
+    plans (seeds 1 / 2): mean best IoU +0.010 / +0.006, adjacency F1 +0.014 / +0.006,
+    doorway F1 +0.002 / +0.010 (office_e, walled at five angles: +0.080 / +0.073 mean IoU),
+    precision -0.000 / -0.002, recall -0.001 / -0.002.
+
+    Examples
+    --------
+    A corridor band 1.5 m deep along a wall at 36° and a lane 0.3 m wide leaving it across
+    that wall for 1.5 m: one crossing, 0.3 m past the band's edge, across the lane.
+
+    >>> import numpy as np
+    >>> from treadmap.topology.space import Space
+    >>> jj, ii = np.mgrid[0:160, 0:160].astype(float)
+    >>> t = np.radians(36.0)
+    >>> along = (ii - 80) * np.cos(t) + (jj - 80) * np.sin(t)
+    >>> across = (jj - 80) * np.cos(t) - (ii - 80) * np.sin(t)
+    >>> free = (np.abs(along) <= 60) & (across >= -10) & (across < 0)   # the band, 18 m
+    >>> free |= (np.abs(along) < 1.0) & (across >= 0) & (across < 10)   # the lane
+    >>> [c] = wall_crossings(Space(free=free, res=0.15), max_width=1.5)
+    >>> q = np.subtract(c.p, (80, 80))
+    >>> past = float(q[0] * np.cos(t) - q[1] * np.sin(t)) * 0.15   # metres past the edge
+    >>> bool(0.15 <= past <= 0.6), bool(c.width <= 0.6)
+    (True, True)
+    """
     res = space.res
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
+    found = _crossing_lines(w0, space.free, res, max_px, EDGE_M)
+    turned: list[CriticalPoint] = []
+    for deg in np.arange(OBLIQUE_STEP_DEG, 90.0 - 1e-9, OBLIQUE_STEP_DEG):
+        more = _turned_crossings(w0, space.free, res, max_px, float(deg))
+        turned += apart_from(more, found + turned, SAME_DOOR_M / res)
+    found += turned
+    found.sort(key=lambda c: (c.p, c.q1, c.q2))
+    return found
+
+
+def _crossing_lines(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], res: float,
+                    max_px: int, edge_m: float) -> list[CriticalPoint]:
+    """The lines of :func:`wall_crossings` for edges along the rows and columns of walked
+    floor *w0*, across the lanes of *free* (same raster)."""
     setback = int(round(WALL_SETBACK_M / res))
     found: list[CriticalPoint] = []
     # the four ways an edge can face: rows or columns, the band before or after the line
     for transpose in (False, True):
         for flip in (False, True):
             w = w0.T if transpose else w0
-            f = space.free.T if transpose else space.free
+            f = free.T if transpose else free
             if flip:
                 w, f = w[::-1], f[::-1]
-            for j0, a, b in _crossings(np.ascontiguousarray(w), res, max_px):
+            for j0, a, b in _crossings(np.ascontiguousarray(w), res, max_px, edge_m):
                 # the lane of *space* in the wall: the first row from the band's edge set back
                 # by WALL_SETBACK_M outwards where the lanes through the crossing are no wider
                 # than a door (the walked floor's edge is jagged: failing that, the first one
@@ -407,8 +471,69 @@ def wall_crossings(space: Space, *, max_width: float,
                 found.append(CriticalPoint(p=pts[0], q1=pts[1], q2=pts[2], clearance=width / 2,
                                            width=width, prominence=0.0, edge=(-1, -1, -1),
                                            walled=True, source="wall"))
-    found.sort(key=lambda c: (c.p, c.q1, c.q2))
     return found
+
+
+def _turned_crossings(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], res: float,
+                      max_px: int, deg: float) -> list[CriticalPoint]:
+    """The lines of :func:`_crossing_lines` (edges straight for ``OBLIQUE_EDGE_M``) in the
+    view of *w0* and *free* turned by *deg* degrees, back on the raster of *free*.
+
+    The view is resampled by nearest pixel (:func:`scipy.ndimage.affine_transform`). A line's
+    centre must fall on a lane of *free*; each end moves outwards along the line to the first
+    pixel off the lanes (within ``EDGE_JAG_PX`` + 2 pixels; else no line)."""
+    t = np.radians(deg)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    ny, nx_ = free.shape
+    shape = (int(np.ceil(abs(ny * rot[0, 0]) + abs(nx_ * rot[1, 0]))) + 2,
+             int(np.ceil(abs(ny * rot[1, 0]) + abs(nx_ * rot[0, 0]))) + 2)
+    # view pixel o shows raster pixel rot @ o + offset (both turned about their centres)
+    offset = np.array([(ny - 1) / 2.0, (nx_ - 1) / 2.0]) - rot @ np.array(
+        [(shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0])
+
+    def back(q: tuple[int, int]) -> npt.NDArray[np.float64]:
+        return np.asarray(rot @ np.asarray(q, dtype=np.float64) + offset)
+
+    def off_lanes(e: npt.NDArray[np.float64], p: npt.NDArray[np.int64]) -> tuple[int, int] | None:
+        # from *e* outwards (away from *p*), the first pixel off the lanes of *free*
+        d = e - p
+        n = float(np.hypot(d[0], d[1]))
+        if n == 0.0:
+            return None
+        for k in range(EDGE_JAG_PX + 3):
+            q = np.round(e + k * d / n).astype(np.int64)
+            if not (0 <= q[0] < ny and 0 <= q[1] < nx_):
+                return None
+            if not free[q[0], q[1]]:
+                return int(q[0]), int(q[1])
+        return None
+
+    # both masks turned at once, as the two bits of one raster
+    both = ndi.affine_transform(w0.astype(np.uint8) | (free.astype(np.uint8) << 1), rot,
+                                offset=offset, output_shape=shape, order=0)
+    vw, vf = (both & 1) > 0, (both & 2) > 0
+    # most of a turned view is the canvas round the floor: only the floor's box is searched
+    rows, cols = np.flatnonzero((vw | vf).any(axis=1)), np.flatnonzero((vw | vf).any(axis=0))
+    if len(rows) == 0:
+        return []
+    r0, c0 = max(int(rows[0]) - 2, 0), max(int(cols[0]) - 2, 0)
+    box = np.s_[r0:int(rows[-1]) + 3, c0:int(cols[-1]) + 3]
+    out: list[CriticalPoint] = []
+    for cp in _crossing_lines(vw[box], vf[box], res, max_px, OBLIQUE_EDGE_M):
+        cp = replace(cp, p=(cp.p[0] + r0, cp.p[1] + c0), q1=(cp.q1[0] + r0, cp.q1[1] + c0),
+                     q2=(cp.q2[0] + r0, cp.q2[1] + c0))
+        p = np.round(back(cp.p)).astype(np.int64)
+        if not (0 <= p[0] < ny and 0 <= p[1] < nx_) or not free[p[0], p[1]]:
+            continue
+        e1, e2 = off_lanes(back(cp.q1), p), off_lanes(back(cp.q2), p)
+        if e1 is None or e2 is None:
+            continue
+        (a0, a1), (b0, b1) = e1, e2
+        width = float(np.hypot(a0 - b0, a1 - b1)) * res
+        out.append(CriticalPoint(p=(int(p[0]), int(p[1])), q1=(a0, a1), q2=(b0, b1),
+                                 clearance=width / 2, width=width, prominence=0.0,
+                                 edge=(-1, -1, -1), walled=True, source="wall"))
+    return out
 
 
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
