@@ -18,7 +18,13 @@ of record.
 Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
-        [--routine model=sfm] [--sensor error_r95_m=0.15] [--json rows.json]
+        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30] [--json rows.json]
+
+``--turn DEG`` asks whether the method depends on how the building lies in the positioning
+system's frame: the week's sightings are turned by *DEG* degrees (anticlockwise, and shifted
+by ``TURN_SHIFT_M`` to keep them positive) before the votes, and the topology's geometry is
+turned back before it is scored against the plan's ground truth. The walls then run at that
+angle to the cells of the Linkage Diagram.
 
 Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
 weeks. To try a variant of the package without touching this checkout, put its ``plugin``
@@ -73,6 +79,59 @@ def sightings_of(plan: str, seed: int) -> Path:
     return found[-1]
 
 
+#: The shift after turning (metres, both axes): every dev plan lies within 70 m of the origin,
+#: and 300 cells of 0.3 m keep the cell grid where it was (a quarter turn is then exact).
+TURN_SHIFT_M = 90.0
+
+
+def _turn(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64], deg: float,
+          *, back: bool = False) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Points turned by *deg* degrees about the origin, then shifted by ``TURN_SHIFT_M``
+    (*back*: the inverse)."""
+    t = np.radians(deg)
+    c, s = np.cos(t), np.sin(t)
+    if back:
+        x, y = x - TURN_SHIFT_M, y - TURN_SHIFT_M
+        return c * x + s * y, -s * x + c * y
+    return c * x - s * y + TURN_SHIFT_M, s * x + c * y + TURN_SHIFT_M
+
+
+def turned_sightings(sight: Path, deg: float) -> Path:
+    """A copy of the sightings file *sight* turned by *deg* (:func:`_turn`), cached beside the
+    other eval-cache files."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = ec.CACHE / "sightings-turned" / f"{sight.stem}-t{deg:g}-s{TURN_SHIFT_M:g}.parquet"
+    if out.is_file():
+        return out
+    table = pq.read_table(sight)
+    x, y = _turn(table.column("x").to_numpy(), table.column("y").to_numpy(), deg)
+    for name, col in (("x", x), ("y", y)):
+        table = table.set_column(table.schema.get_field_index(name), table.schema.field(name),
+                                 pa.array(col, type=pa.float64()))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    pq.write_table(table, tmp)
+    tmp.replace(out)
+    return out
+
+
+def turned_back(doc: dict[str, Any], deg: float) -> dict[str, Any]:
+    """The GeoJSON document *doc* with every geometry turned back by *deg* (:func:`_turn`)."""
+    from shapely import transform
+    from shapely.geometry import mapping, shape
+
+    def back(xy: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        return np.column_stack(_turn(xy[:, 0], xy[:, 1], deg, back=True))
+
+    for f in doc["features"]:
+        if f.get("geometry"):
+            f["geometry"] = json.loads(json.dumps(mapping(transform(shape(f["geometry"]),
+                                                                   back))))
+    return doc
+
+
 def _vote_code() -> str:
     files = [ec.PKG / "linkage.py", ec.PKG / "ingest.py", ec.PKG / "pipeline.py",
              ec.PKG / "config.py", ec.PKG / "model.py"]
@@ -80,9 +139,12 @@ def _vote_code() -> str:
     return ec._sha(*(f"{p.relative_to(ec.ROOT)}:{ec._file_sha(p)}" for p in files))
 
 
-def diagram_of(plan: str, seed: int) -> tuple[Any, Any]:
-    """(LinkageDiagram, TopologySettings) of the plan's week, cached under eval-cache/ld."""
+def diagram_of(plan: str, seed: int, turn: float = 0.0) -> tuple[Any, Any]:
+    """(LinkageDiagram, TopologySettings) of the plan's week (turned by *turn* degrees,
+    :func:`turned_sightings`), cached under eval-cache/ld."""
     sight = sightings_of(plan, seed)
+    if turn:
+        sight = turned_sightings(sight, turn)
     key = ec._sha(ec._file_sha(sight), _vote_code())[:16]
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
@@ -144,16 +206,18 @@ def losses(truth: Any, prediction: Any, graded: Any) -> dict[str, float]:
     return out
 
 
-def run_plan(args: tuple[str, int]) -> dict[str, Any]:
+def run_plan(args: tuple[str, int, float]) -> dict[str, Any]:
     """Topology, export round trip and scores of one plan (a worker process)."""
-    plan, seed = args
+    plan, seed, turn = args
     from treadmap.evaluate import read_sightings_xy, score
     from treadmap.export import prediction_from_geojson, to_geojson
     from treadmap.topology import build_topology
 
-    ld, settings = diagram_of(plan, seed)
+    ld, settings = diagram_of(plan, seed, turn)
     topo = build_topology(ld, settings=settings)
     doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
+    if turn:
+        doc = turned_back(doc, turn)
     truth = ec._truth(plan, 0.05)
     prediction = prediction_from_geojson(doc, source=plan)
     sightings = read_sightings_xy(sightings_of(plan, seed))  # read once: scores and losses
@@ -187,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--routine", help="weeks simulated with these Routine fields (make eval's)")
     ap.add_argument("--sensor", help="weeks simulated with these SensorModel fields")
+    ap.add_argument("--turn", type=float, default=0.0,
+                    help="turn the sightings by this many degrees (module docstring)")
     a = ap.parse_args(argv)
     from treadmap.simulate import Routine, SensorModel
 
@@ -194,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
-        rows = list(ex.map(run_plan, [(p, a.seed) for p in plans]))
+        rows = list(ex.map(run_plan, [(p, a.seed, a.turn) for p in plans]))
     print(f"{'plan':18s} " + " ".join(f"{h:>7s}" for _, h in KEYS)
           + "   regions doorways objects   IoU lost: split / merged / both")
     for r in rows:
