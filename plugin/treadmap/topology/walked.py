@@ -22,8 +22,8 @@ people walking along a corridor cover its floor up to its walls, so the corridor
 floor is a band with straight edges, and a lane leaving the band through its edge passes a
 wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
 continuations, :mod:`treadmap.topology.mapmode_walls`), whatever the angle of the wall. On
-the 14 dev plans it adds +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). The room it
-leads into stays however small its lanes are, as a seated room does (also where another stage
+the 14 dev plans it adds +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1
+(seeds 1 / 2). The room it leads into stays however small its lanes are, as a seated room does (also where another stage
 found the doorway there already and the crossing confirms it, :func:`wall_confirmed`), and is
 not merged with the region across for touching it along a wide contact elsewhere
 (:func:`~treadmap.topology.movement.merge_wide_openings`): +0.010 / +0.004 mean best IoU and
