@@ -16,14 +16,14 @@ skeleton graph (:func:`walked_doors`): the bridge test of
 :func:`treadmap.topology.movement.bridge_doors`, asked only for rooms with none further in, and
 with the seat test for small offices walked in a single short lane.
 
-A room visited briefly along one lane, with nobody seated, passes none of these tests: the
-lane into it is a spur of the corridor like any lane to a place where people stand. But
-people walking along a corridor cover its floor up to its walls, so the corridor's walked
-floor is a band with straight edges, and a lane leaving the band through its edge passes a
-wall there — a door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall
-continuations, :mod:`treadmap.topology.mapmode_walls`), whatever the angle of the wall. On
-the 14 dev plans it adds +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1
-(seeds 1 / 2). The room it leads into stays however small its lanes are, as a seated room does (also where another stage
+A room visited briefly along one lane, with nobody seated, passes none of these tests: the lane
+into it is a spur of the corridor like any lane to a place where people stand. But people
+walking along a corridor cover its floor up to its walls, so the corridor's walked floor is a
+band with straight edges, and a lane leaving the band through its edge passes a wall there — a
+door (:func:`wall_line_doors`, the movement-mode counterpart of map mode's wall continuations,
+:mod:`treadmap.topology.mapmode_walls`), whatever the angle of the wall. On the 14 dev plans it
+adds +0.006 / +0.007 mean best IoU and +0.006 / +0.009 doorway F1 (seeds 1 / 2). The room it
+leads into stays however small its lanes are, as a seated room does (also where another stage
 found the doorway there already and the crossing confirms it, :func:`wall_confirmed`), and is
 not merged with the region across for touching it along a wide contact elsewhere
 (:func:`~treadmap.topology.movement.merge_wide_openings`): +0.010 / +0.004 mean best IoU and
