@@ -1136,6 +1136,25 @@ def test_a_wall_at_any_angle_is_crossed_once_just_past_the_band(deg: float) -> N
         assert not free[q] and np.hypot(q[0] - c.p[0], q[1] - c.p[1]) <= 3.0
 
 
+def test_a_short_straight_edge_counts_at_the_angle_the_walls_mainly_run_at() -> None:
+    """A lane leaves the 30° band 1.5 m before its end: its edge runs straight 1.5 m on that
+    side, enough where the building's walls mainly run at 30° (the view that sees the most
+    wall), not where that view is one of its few oblique ones — a longer band along the raster
+    elsewhere makes 0° the main angle, and at 30° the edge must then run straight 2 m."""
+    from treadmap.topology.walked import OBLIQUE_EDGE_M, wall_crossings
+
+    free, along, across = _turned_band(30.0, n=200)
+    free &= ~((np.abs(along) < 1.0) & (across >= 0))  # the lane moves towards the band's end
+    free |= (np.abs(along - 49.0) < 1.0) & (across >= 0) & (across < 10)
+    assert OBLIQUE_EDGE_M > (60 - 49 - 1) * 0.15 >= 1.0  # 1.5 m: straight for EDGE_M only
+    [c] = wall_crossings(Space(free=free, res=0.15), max_width=1.5)
+    assert abs(along[c.p] - 49.0) <= 1.5
+    both = np.zeros((400, 200), dtype=bool)
+    both[:200] = free
+    both[300:310, 20:190] = True  # a band along the raster, 25.5 m, walked solid
+    assert wall_crossings(Space(free=both, res=0.15), max_width=1.5) == []
+
+
 def test_an_office_off_an_oblique_corridor_is_a_room_of_its_own() -> None:
     """The corridor and office of the test above, the wall at 36°: movement mode parts them
     at that wall, as it does where the wall runs along the raster."""

@@ -32,7 +32,7 @@ not merged with the region across for touching it along a wide contact elsewhere
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -236,13 +236,25 @@ WALL_SETBACK_M = 0.3
 #: ``OBLIQUE_EDGE_M`` · tan 7.5° ≈ 0.26 m along its edge, within ``EDGE_JAG_PX`` pixels at
 #: the 0.15 m raster.
 OBLIQUE_STEP_DEG = 15.0
-#: In a turned view the band's edge must run straight this far on both sides of the lane
-#: (metres, twice ``EDGE_M``): turning by nearest pixel jags every edge, and five more views
-#: give the edge of walked floor more chances to look straight by accident — an open hall
-#: walked along its diagonals (Freiburg 101). On the 14 dev plans (seed 1) 1.0 m gave mean
-#: best IoU +0.012 but doorway F1 -0.018, recall -0.010; 2.0 m adds only the walls of the
-#: pentagonal office_e and one of lab_d.
+#: In a view at an angle the building's walls do not mainly run at, the band's edge must run
+#: straight this far on both sides of the lane (metres, twice ``EDGE_M``): turning by nearest
+#: pixel jags every edge, and five more views give the edge of walked floor more chances to
+#: look straight by accident — an open hall walked along its diagonals (Freiburg 101). On the
+#: 14 dev plans (seed 1) 1.0 m in every turned view gave mean best IoU +0.012 but doorway F1
+#: -0.018, recall -0.010; 2.0 m adds only the walls of the pentagonal office_e and one of
+#: lab_d.
 OBLIQUE_EDGE_M = 2.0
+#: An edge of walked floor straight for this far (metres) is a wall: a corridor's side, not the
+#: rim of a lane's blob. A view's walls are the total length of such edges along its rows and
+#: columns (:func:`_straight_edges_m`).
+WALL_RUN_M = 3.0
+#: Views whose walls add up to at least this share of the most in any view are the angles the
+#: building's walls mainly run at (two for a pentagon, one for most buildings, whose walls are
+#: square to each other): there the band's edge need run straight only ``EDGE_M``. Seed 1
+#: with the building turned by 0° / 30° / 45° (``tools/topoloop.py --turn``), against
+#: ``EDGE_M`` for the raster's own rows and columns only: mean best IoU +0.002 / +0.010 /
+#: +0.001, doorway F1 +0.003 / +0.030 / +0.003; seed 2 +0.003 / +0.002.
+MAIN_WALLS_SHARE = 0.75
 
 
 def _run_up(w: npt.NDArray[np.bool_], n: int) -> npt.NDArray[np.bool_]:
@@ -385,13 +397,16 @@ def wall_crossings(space: Space, *, max_width: float,
     +0.003, adjacency F1 +0.005 / +0.001, doorway F1 +0.001 / +0.001, recall -0.003 /
     -0.002 (a crossing inside a room walked solid near its door keeps a sliver).
 
-    Edges along the raster's rows and columns come first. Walls at other angles (a pentagonal
-    building, a diagonal wing) are looked for in views turned by ``OBLIQUE_STEP_DEG`` at a
-    time (:func:`_turned_crossings`), with edges straight for ``OBLIQUE_EDGE_M``; a crossing
-    found there within ``SAME_DOOR_M`` of one found before is that one again. On the 14 dev
-    plans (seeds 1 / 2): mean best IoU +0.010 / +0.006, adjacency F1 +0.014 / +0.006,
-    doorway F1 +0.002 / +0.010 (office_e, walled at five angles: +0.080 / +0.073 mean IoU),
-    precision -0.000 / -0.002, recall -0.001 / -0.002.
+    Edges are looked for along the rows and columns of the raster, then of views of it turned
+    by ``OBLIQUE_STEP_DEG`` at a time (:func:`_turned_view`): walls at any angle — a
+    pentagonal building, a diagonal wing, a building lying askew in the positioning frame. In
+    the views that see the most wall (``MAIN_WALLS_SHARE``, :func:`_straight_edges_m`: the
+    angles the building's walls mainly run at) the band's edge must run straight for
+    ``EDGE_M``, elsewhere for ``OBLIQUE_EDGE_M``; a crossing found again in a later view
+    within ``SAME_DOOR_M`` of one found before is that one again. On the 14 dev plans (seeds
+    1 / 2), against the raster's own rows and columns alone: mean best IoU +0.012 / +0.009,
+    adjacency F1 +0.016 / +0.010, doorway F1 +0.005 / +0.012 (office_e, walled at five
+    angles: +0.109 / +0.121 mean IoU), precision 0.000 / 0.000, recall -0.001 / -0.002.
 
     Examples
     --------
@@ -415,12 +430,18 @@ def wall_crossings(space: Space, *, max_width: float,
     res = space.res
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
-    found = _crossing_lines(w0, space.free, res, max_px, EDGE_M)
-    turned: list[CriticalPoint] = []
-    for deg in np.arange(OBLIQUE_STEP_DEG, 90.0 - 1e-9, OBLIQUE_STEP_DEG):
-        more = _turned_crossings(w0, space.free, res, max_px, float(deg))
-        turned += apart_from(more, found + turned, SAME_DOOR_M / res)
-    found += turned
+    views = [_View(w0, space.free)] + [
+        _turned_view(w0, space.free, float(deg))
+        for deg in np.arange(OBLIQUE_STEP_DEG, 90.0 - 1e-9, OBLIQUE_STEP_DEG)]
+    walls = [_straight_edges_m(v.walked, res) for v in views]
+    found: list[CriticalPoint] = []
+    for view, wall_m in zip(views, walls, strict=True):
+        main = wall_m >= MAIN_WALLS_SHARE * max(walls)
+        lines = view.back(_crossing_lines(view.walked, view.free, res, max_px,
+                                          EDGE_M if main else OBLIQUE_EDGE_M), space.free,
+                          res)
+        # a crossing seen again in a later view, within SAME_DOOR_M of one found, is that one
+        found += apart_from(lines, found, SAME_DOOR_M / res) if found else lines
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
     return found
 
@@ -474,14 +495,48 @@ def _crossing_lines(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], res:
     return found
 
 
-def _turned_crossings(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], res: float,
-                      max_px: int, deg: float) -> list[CriticalPoint]:
-    """The lines of :func:`_crossing_lines` (edges straight for ``OBLIQUE_EDGE_M``) in the
-    view of *w0* and *free* turned by *deg* degrees, back on the raster of *free*.
+def _straight_edges_m(w: npt.NDArray[np.bool_], res: float) -> float:
+    """Total length (metres) of the edges of walked floor *w* along its rows and columns,
+    facing all four ways, that run straight (within ``EDGE_JAG_PX`` pixels) for at least
+    ``WALL_RUN_M``, the band at least ``BAND_M`` deep before them: how much wall a view
+    sees."""
+    band, run = int(round(BAND_M / res)), WALL_RUN_M / res
+    total = 0
+    for transpose in (False, True):
+        for flip in (False, True):
+            v = w.T if transpose else w
+            v = np.ascontiguousarray(v[::-1] if flip else v)
+            edge = np.zeros_like(v)
+            edge[:-2] = _run_up(v, band)[:-2] & ~v[1:-1] & ~v[2:]
+            jagged = edge.copy()
+            for k in range(1, EDGE_JAG_PX + 1):
+                jagged[k:] |= edge[:-k]
+            lab, n = ndi.label(jagged, structure=[[0, 0, 0], [1, 1, 1], [0, 0, 0]])
+            if n:
+                lengths = np.array([b[1].stop - b[1].start for b in ndi.find_objects(lab)])
+                total += int(lengths[lengths >= run].sum())
+    return float(total) * res
 
-    The view is resampled by nearest pixel (:func:`scipy.ndimage.affine_transform`). A line's
-    centre must fall on a lane of *free*; each end moves outwards along the line to the first
-    pixel off the lanes (within ``EDGE_JAG_PX`` + 2 pixels; else no line)."""
+
+@dataclass
+class _View:
+    """Walked floor and lanes on a raster, turned or not (:func:`_turned_view`); *back* puts
+    lines found in the view on the raster of *free* (given with its resolution)."""
+
+    walked: npt.NDArray[np.bool_]
+    free: npt.NDArray[np.bool_]
+    back: Callable[[list[CriticalPoint], npt.NDArray[np.bool_], float],
+                   list[CriticalPoint]] = lambda lines, _free, _res: lines
+
+
+def _turned_view(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_],
+                 deg: float) -> _View:
+    """The view of *w0* and *free* turned by *deg* degrees, cut to the floor's box.
+
+    The view is resampled by nearest pixel (:func:`scipy.ndimage.affine_transform`). Back on
+    the raster, a line's centre must fall on a lane of *free*; each end moves outwards along
+    the line to the first pixel off the lanes (within ``EDGE_JAG_PX`` + 2 pixels; else no
+    line)."""
     t = np.radians(deg)
     rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
     ny, nx_ = free.shape
@@ -490,24 +545,6 @@ def _turned_crossings(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], re
     # view pixel o shows raster pixel rot @ o + offset (both turned about their centres)
     offset = np.array([(ny - 1) / 2.0, (nx_ - 1) / 2.0]) - rot @ np.array(
         [(shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0])
-
-    def back(q: tuple[int, int]) -> npt.NDArray[np.float64]:
-        return np.asarray(rot @ np.asarray(q, dtype=np.float64) + offset)
-
-    def off_lanes(e: npt.NDArray[np.float64], p: npt.NDArray[np.int64]) -> tuple[int, int] | None:
-        # from *e* outwards (away from *p*), the first pixel off the lanes of *free*
-        d = e - p
-        n = float(np.hypot(d[0], d[1]))
-        if n == 0.0:
-            return None
-        for k in range(EDGE_JAG_PX + 3):
-            q = np.round(e + k * d / n).astype(np.int64)
-            if not (0 <= q[0] < ny and 0 <= q[1] < nx_):
-                return None
-            if not free[q[0], q[1]]:
-                return int(q[0]), int(q[1])
-        return None
-
     # both masks turned at once, as the two bits of one raster
     both = ndi.affine_transform(w0.astype(np.uint8) | (free.astype(np.uint8) << 1), rot,
                                 offset=offset, output_shape=shape, order=0)
@@ -515,25 +552,46 @@ def _turned_crossings(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], re
     # most of a turned view is the canvas round the floor: only the floor's box is searched
     rows, cols = np.flatnonzero((vw | vf).any(axis=1)), np.flatnonzero((vw | vf).any(axis=0))
     if len(rows) == 0:
-        return []
+        return _View(vw[:0, :0], vf[:0, :0])
     r0, c0 = max(int(rows[0]) - 2, 0), max(int(cols[0]) - 2, 0)
     box = np.s_[r0:int(rows[-1]) + 3, c0:int(cols[-1]) + 3]
-    out: list[CriticalPoint] = []
-    for cp in _crossing_lines(vw[box], vf[box], res, max_px, OBLIQUE_EDGE_M):
-        cp = replace(cp, p=(cp.p[0] + r0, cp.p[1] + c0), q1=(cp.q1[0] + r0, cp.q1[1] + c0),
-                     q2=(cp.q2[0] + r0, cp.q2[1] + c0))
-        p = np.round(back(cp.p)).astype(np.int64)
-        if not (0 <= p[0] < ny and 0 <= p[1] < nx_) or not free[p[0], p[1]]:
-            continue
-        e1, e2 = off_lanes(back(cp.q1), p), off_lanes(back(cp.q2), p)
-        if e1 is None or e2 is None:
-            continue
-        (a0, a1), (b0, b1) = e1, e2
-        width = float(np.hypot(a0 - b0, a1 - b1)) * res
-        out.append(CriticalPoint(p=(int(p[0]), int(p[1])), q1=(a0, a1), q2=(b0, b1),
-                                 clearance=width / 2, width=width, prominence=0.0,
-                                 edge=(-1, -1, -1), walled=True, source="wall"))
-    return out
+
+    def at(q: tuple[int, int]) -> npt.NDArray[np.float64]:
+        # where view pixel *q* (of the box) lies on the raster
+        return np.asarray(rot @ (np.asarray(q, dtype=np.float64) + (r0, c0)) + offset)
+
+    def off_lanes(e: npt.NDArray[np.float64], p: npt.NDArray[np.int64],
+                  f: npt.NDArray[np.bool_]) -> tuple[int, int] | None:
+        # from *e* outwards (away from *p*), the first pixel off the lanes of *f*
+        d = e - p
+        n = float(np.hypot(d[0], d[1]))
+        if n == 0.0:
+            return None
+        for k in range(EDGE_JAG_PX + 3):
+            q = np.round(e + k * d / n).astype(np.int64)
+            if not (0 <= q[0] < f.shape[0] and 0 <= q[1] < f.shape[1]):
+                return None
+            if not f[q[0], q[1]]:
+                return int(q[0]), int(q[1])
+        return None
+
+    def back(lines: list[CriticalPoint], f: npt.NDArray[np.bool_],
+             res: float) -> list[CriticalPoint]:
+        out: list[CriticalPoint] = []
+        for cp in lines:
+            p = np.round(at(cp.p)).astype(np.int64)
+            if not (0 <= p[0] < f.shape[0] and 0 <= p[1] < f.shape[1]) or not f[p[0], p[1]]:
+                continue
+            e1, e2 = off_lanes(at(cp.q1), p, f), off_lanes(at(cp.q2), p, f)
+            if e1 is None or e2 is None:
+                continue
+            width = float(np.hypot(e1[0] - e2[0], e1[1] - e2[1])) * res
+            out.append(CriticalPoint(p=(int(p[0]), int(p[1])), q1=e1, q2=e2,
+                                     clearance=width / 2, width=width, prominence=0.0,
+                                     edge=(-1, -1, -1), walled=True, source="wall"))
+        return out
+
+    return _View(vw[box], vf[box], back)
 
 
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
