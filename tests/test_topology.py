@@ -1012,7 +1012,7 @@ def _unrotate(p: tuple[int, int], shape: tuple[int, int], k: int) -> tuple[int, 
 
 
 def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
-    from treadmap.topology.pipeline import analyse
+    from treadmap.topology.pipeline import DOOR_CONFIDENCE, analyse
     from treadmap.topology.walked import wall_line_doors
 
     free = _corridor_band_with_short_visits()
@@ -1037,7 +1037,7 @@ def test_lanes_leaving_a_corridor_band_through_its_edge_are_doorways() -> None:
                     strict=True):
         assert abs(d.midpoint[0] - x) < 0.2 and abs(d.midpoint[1] - 2.6) < 0.1, d.midpoint
         assert d.found_by == "wall", d.found_by
-        assert d.confidence == 0.8
+        assert d.confidence == DOOR_CONFIDENCE["wall"] == max(DOOR_CONFIDENCE.values())
 
 
 def _office_walked_once(band: bool) -> np.ndarray:

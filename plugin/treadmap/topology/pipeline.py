@@ -93,11 +93,11 @@ SAME_OPENING_M = 0.5
 CORRIDOR_ELONGATION = 4.0
 #: Movement mode: a doorway's confidence by what found it (``found_by``): the share of the
 #: doorways of that kind lying within 0.5 m of a real door, pooled over three simulated weeks
-#: of the 14 dev plans (seeds 1 and 2, and seed 1 under the social force model; 1,446
-#: doorways). The kinds rank alike in each week: a lane through a wall line is surest, a
-#: 2-edge cut least sure.
-DOOR_CONFIDENCE = {"wall": 0.8, "gap": 0.58, "bridge": 0.55, "walked": 0.34, "split": 0.3,
-                   "pair": 0.24}
+#: of the 14 dev plans (seeds 1 and 2, and seed 1 under the social force model; 1,499
+#: doorways, on 6096d05). In each week a lane through a wall line is surest (0.65-0.87) and a
+#: 2-edge cut or a walked floor's split among the least sure (0.17-0.37).
+DOOR_CONFIDENCE = {"wall": 0.77, "gap": 0.6, "bridge": 0.56, "walked": 0.34, "pair": 0.26,
+                   "split": 0.25}
 
 
 @dataclass(slots=True)
