@@ -191,3 +191,57 @@ def test_render_diagram_carries_the_noise_refresh_gives_its_topology(settings,
     # with one raw day retired, render reads that day's estimate from its vote metadata
     day_file(settings.state, "2026-03-02").unlink()
     assert _archive_diagram(settings)[0].noise_m == pytest.approx(nightly)
+
+
+def test_cells_laid_along_a_building_that_lies_askew_in_the_frame(demo_sightings,
+                                                                   tmp_path: Path) -> None:
+    """A site whose positioning frame is turned by 30° against the building: the walking
+    heading says so, and with ``linkage.angle_deg = 30`` (the grid turned about its origin)
+    the cells are the unturned site's, so its rooms and doorways are found as there, in the
+    positioning frame."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from shapely.affinity import rotate
+
+    from treadmap.linkage import walking_angle
+
+    table = pq.read_table(demo_sightings)
+    ox = oy = 30.0  # 100 cells: the turned grid's cells are the unturned grid's
+    t = np.radians(30.0)
+    dx = table.column("x").to_numpy() - ox
+    dy = table.column("y").to_numpy() - oy
+    turned = table
+    for name, col in (("x", ox + np.cos(t) * dx - np.sin(t) * dy),
+                      ("y", oy + np.sin(t) * dx + np.cos(t) * dy)):
+        turned = turned.set_column(turned.schema.get_field_index(name), name,
+                                   pa.array(col, type=pa.float64()))
+    askew = tmp_path / "askew.parquet"
+    pq.write_table(turned, askew)
+    straight, _ = walking_angle(table, lt=5.0)
+    heading, share = walking_angle(turned, lt=5.0)
+    assert abs(straight) < 2.0 and abs(heading - 30.0) < 2.0 and share > 0.3
+
+    topos = []
+    for name, path, env in (
+            ("plain", demo_sightings, {}),
+            ("askew", askew, {"TREADMAP_LINKAGE_ANGLE_DEG": "30", "TREADMAP_LINKAGE_ORIGIN_X": "30",
+                              "TREADMAP_LINKAGE_ORIGIN_Y": "30"})):
+        s = load_settings(None, env=env, state=tmp_path / name)
+        ingest_paths(s, [path])
+        pipeline.refresh(s, publish=False)
+        topos.append(pipeline.load_topology(s))
+    plain, askew_topo = topos
+    assert askew_topo.meta["grid_angle_deg"] == 30.0
+    assert len(askew_topo.regions) == len(plain.regions) >= 3
+    assert len(askew_topo.doorways) == len(plain.doorways) >= 2
+    for r in askew_topo.regions:  # turned back, each region is one of the plain site's
+        back = rotate(r.polygon, -30.0, origin=(ox, oy))
+        best = max(back.intersection(p.polygon).area / back.union(p.polygon).area
+                   for p in plain.regions)
+        assert best > 0.95, (r.id, best)
+    # without the angle the same sightings give other cells (walls as staircases)
+    s = load_settings(None, env={}, state=tmp_path / "askew-axes")
+    ingest_paths(s, [askew])
+    pipeline.refresh(s, publish=False)
+    assert "grid_angle_deg" not in pipeline.load_topology(s).meta

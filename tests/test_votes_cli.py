@@ -130,6 +130,10 @@ def test_tune_reports_settle_point(tmp_path: Path) -> None:
     assert "settles at LL = " in res.output
     settle = float(res.output.split("settles at LL = ")[1].split()[0])
     assert 0.2 <= settle <= 0.6
+    # the walk runs along x: the cells already lie along it
+    said = " ".join(res.output.split())
+    heading = float(said.split("people walk mostly at ")[1].split("°")[0])
+    assert abs(heading) < 2.0 and "linkage.angle_deg is 0." in said, said
 
 
 @pytest.mark.parametrize("text", ["0,0.x", "-1,0.2", ""])

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import subprocess
 import sys
@@ -139,13 +140,17 @@ def _vote_code() -> str:
     return ec._sha(*(f"{p.relative_to(ec.ROOT)}:{ec._file_sha(p)}" for p in files))
 
 
-def diagram_of(plan: str, seed: int, turn: float = 0.0) -> tuple[Any, Any]:
+def diagram_of(plan: str, seed: int, turn: float = 0.0,
+               grid_angle: float = 0.0) -> tuple[Any, Any]:
     """(LinkageDiagram, TopologySettings) of the plan's week (turned by *turn* degrees,
-    :func:`turned_sightings`), cached under eval-cache/ld."""
+    :func:`turned_sightings`; cells at *grid_angle*, ``linkage.angle_deg``), cached under
+    eval-cache/ld."""
     sight = sightings_of(plan, seed)
     if turn:
         sight = turned_sightings(sight, turn)
-    key = ec._sha(ec._file_sha(sight), _vote_code())[:16]
+    parts = [ec._file_sha(sight), _vote_code()] + (
+        [f"angle={grid_angle:g}", f"origin={TURN_SHIFT_M:g}"] if grid_angle else [])
+    key = ec._sha(*parts)[:16]
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
         return pickle.loads(out.read_bytes())
@@ -154,10 +159,16 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0) -> tuple[Any, Any]:
 
     with tempfile.TemporaryDirectory(prefix="topoloop-") as tmp:
         state = str(Path(tmp) / "state")
+        # turned about where the turned week's origin went (TURN_SHIFT_M): --turn θ
+        # --grid-angle θ then gives the unturned week's very cells, 300 further along
+        env = {**os.environ, "TREADMAP_LINKAGE_ANGLE_DEG": f"{grid_angle!r}"}
+        if grid_angle:
+            env["TREADMAP_LINKAGE_ORIGIN_X"] = env["TREADMAP_LINKAGE_ORIGIN_Y"] = \
+                f"{TURN_SHIFT_M!r}"
         for args in (["ingest", str(sight)], ["refresh", "--no-publish"]):
             subprocess.run([*ec.TREADMAP, "--state", state, *args], check=True,
-                           capture_output=True)
-        s = load_settings(None, state=state)
+                           capture_output=True, env=env)
+        s = load_settings(None, state=state, env=env)
         window = select_window(s, until=None, epoch_days=None)
         ld = window_diagram(s, window)  # as pipeline.build_epoch builds it
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -206,14 +217,14 @@ def losses(truth: Any, prediction: Any, graded: Any) -> dict[str, float]:
     return out
 
 
-def run_plan(args: tuple[str, int, float]) -> dict[str, Any]:
+def run_plan(args: tuple[str, int, float, float]) -> dict[str, Any]:
     """Topology, export round trip and scores of one plan (a worker process)."""
-    plan, seed, turn = args
+    plan, seed, turn, grid_angle = args
     from treadmap.evaluate import read_sightings_xy, score
     from treadmap.export import prediction_from_geojson, to_geojson
     from treadmap.topology import build_topology
 
-    ld, settings = diagram_of(plan, seed, turn)
+    ld, settings = diagram_of(plan, seed, turn, grid_angle)
     topo = build_topology(ld, settings=settings)
     doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
     if turn:
@@ -253,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensor", help="weeks simulated with these SensorModel fields")
     ap.add_argument("--turn", type=float, default=0.0,
                     help="turn the sightings by this many degrees (module docstring)")
+    ap.add_argument("--grid-angle", type=float, default=0.0,
+                    help="the cells at this angle to the frame (linkage.angle_deg)")
     a = ap.parse_args(argv)
     from treadmap.simulate import Routine, SensorModel
 
@@ -260,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
-        rows = list(ex.map(run_plan, [(p, a.seed, a.turn) for p in plans]))
+        rows = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle) for p in plans]))
     print(f"{'plan':18s} " + " ".join(f"{h:>7s}" for _, h in KEYS)
           + "   regions doorways objects   IoU lost: split / merged / both")
     for r in rows:

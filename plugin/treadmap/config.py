@@ -32,6 +32,10 @@ class LinkageSettings:
     cell: float = 0.3
     origin_x: float = 0.0
     origin_y: float = 0.0
+    #: The cells run at this angle (degrees, anticlockwise) to the positioning frame's axes:
+    #: set it to the angle of the building's main walls (``treadmap tune`` estimates it from
+    #: the walking directions) when the frame does not run along them.
+    angle_deg: float = 0.0
     lt: float = 5.0
     ll: float = 0.4
     keep: float = 0.6
@@ -40,7 +44,7 @@ class LinkageSettings:
     @property
     def grid(self) -> Grid:
         """The cell grid these settings describe."""
-        return Grid(self.cell, self.origin_x, self.origin_y)
+        return Grid(self.cell, self.origin_x, self.origin_y, self.angle_deg)
 
 
 @dataclass

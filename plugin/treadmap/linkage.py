@@ -589,6 +589,8 @@ def _check_params(grid: Grid, ll: float, max_speed: float | None) -> None:
         raise ConfigError(f"cell size must be positive, got {grid.cell!r}")
     if not (math.isfinite(grid.ox) and math.isfinite(grid.oy)):
         raise ConfigError(f"grid origin must be finite, got ({grid.ox!r}, {grid.oy!r})")
+    if not math.isfinite(grid.angle_deg):
+        raise ConfigError(f"linkage.angle_deg must be finite, got {grid.angle_deg!r}")
     if not (math.isfinite(ll) and ll >= 0):
         raise ConfigError(f"linkage length LL must be a non-negative number of metres, got {ll!r}")
     if max_speed is not None and not (math.isfinite(max_speed) and max_speed > 0):
@@ -638,10 +640,11 @@ class VoteAccumulator:
         n = pkey.shape[0]
         first_new = self._last_key is None or int(pkey[0]) != self._last_key
         t = _np(batch.column("t_us"), np.int64)
-        x = _np(batch.column("x"), np.float64)
-        y = _np(batch.column("y"), np.float64)
-        z = _np(batch.column("z"), np.float64, fill=np.nan)
         grid = self.grid
+        # the kernel works in the grid's frame (cells along its axes); distances are the same
+        x, y = grid.to_grid(_np(batch.column("x"), np.float64), _np(batch.column("y"), np.float64))
+        x, y = np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
+        z = _np(batch.column("z"), np.float64, fill=np.nan)
         start = 0
         while True:
             start, self._nlinks = _kernel(
@@ -972,10 +975,60 @@ def occupancy_of_table(table: pa.Table, *, grid: Grid) -> pa.Table:
     con = _connect()
     try:
         con.register("prepared", prepared)
+        t = math.radians(grid.angle_deg)
         return _arrow(con, sql("linkage_occupancy"),
-                      {"ox": float(grid.ox), "oy": float(grid.oy), "cell": float(grid.cell)})
+                      {"ox": float(grid.ox), "oy": float(grid.oy), "cell": float(grid.cell),
+                       "cos": math.cos(t), "sin": math.sin(t)})
     finally:
         con.close()
+
+
+#: Headings within this many degrees either side count towards a bin's share
+#: (:func:`walking_angle`): lanes wander by a few degrees along a corridor.
+HEADING_SPREAD_DEG = 3
+
+
+def walking_angle(table: pa.Table, *, lt: float) -> tuple[float, float]:
+    """The heading people walk along most, modulo 90° and in [-45°, 45°)
+    (``jobs/linkage_headings.sql``), and the share of the walked metres within
+    ``HEADING_SPREAD_DEG`` of it.
+
+    People walk along corridors, so in most buildings this is the angle of the main walls to
+    the positioning frame: the angle for ``linkage.angle_deg``, which lays the cells along
+    them. A share near ``(2·HEADING_SPREAD_DEG + 1) / 90`` (0.08) means no heading stands out.
+
+    Examples
+    --------
+    >>> import datetime as dt
+    >>> t0 = dt.datetime(2026, 1, 5, 9, tzinfo=dt.timezone.utc)
+    >>> rows = [{"person": "a", "t": t0 + dt.timedelta(seconds=k), "x": 0.8 * k * 0.866,
+    ...          "y": 0.8 * k * 0.5, "z": 1.2} for k in range(20)]
+    >>> angle, share = walking_angle(pa.Table.from_pylist(rows), lt=5.0)
+    >>> angle, share > 0.9
+    (30.0, True)
+    """
+    prepared = prepare_sightings(table)
+    con = _connect()
+    try:
+        con.register("prepared", prepared)
+        hist = _arrow(con, sql("linkage_headings"), {"lt_us": _lt_us(lt)})
+    finally:
+        con.close()
+    bins = np.asarray(hist.column("bin").to_pylist(), dtype=np.int64) % 90
+    metres, c4, s4 = np.zeros(90), np.zeros(90), np.zeros(90)
+    for arr, name in ((metres, "metres"), (c4, "c4"), (s4, "s4")):
+        np.add.at(arr, bins, np.asarray(hist.column(name).to_pylist(), dtype=np.float64))
+    total = float(metres.sum())
+    if total <= 0.0:
+        return 0.0, 0.0
+    ks = np.arange(-HEADING_SPREAD_DEG, HEADING_SPREAD_DEG + 1)
+    near = np.array([metres[(b + ks) % 90].sum() for b in range(90)])
+    best = int(np.argmax(near))  # ties: the smallest angle
+    # the mean heading of the steps within the spread, on the circle of 90° (angles × 4)
+    mean = np.degrees(np.arctan2(s4[(best + ks) % 90].sum(), c4[(best + ks) % 90].sum())) / 4.0
+    # in [-45, 45): a frame a little off the walls reads as a small angle either way
+    angle = round((float(mean) + 45.0) % 90.0 - 45.0, 1)
+    return (-45.0 if angle >= 45.0 else angle) + 0.0, float(near[best]) / total
 
 
 def segments_of_table(table: pa.Table, *, lt: float) -> pa.Table:

@@ -29,20 +29,51 @@ class Grid:
     """The cell grid of the Linkage Diagram (paper §4).
 
     Cell ``(ix, iy)`` covers ``[ox + ix*cell, ox + (ix+1)*cell)`` ×
-    ``[oy + iy*cell, oy + (iy+1)*cell)``.
+    ``[oy + iy*cell, oy + (iy+1)*cell)`` in the grid's frame: the positioning frame turned
+    anticlockwise by ``angle_deg`` about ``(ox, oy)``, so that the cells can run along a
+    building's main walls however it lies in the positioning frame (0: the frame itself).
+
+    Examples
+    --------
+    >>> g = Grid(0.3, 0.0, 0.0, 90.0)
+    >>> g.cell_of(-0.1, 0.4)       # 0.4 m along the grid's x axis, 0.1 m along its y axis
+    (1, 0)
+    >>> [round(v, 6) for v in g.centre(1, 0)]
+    [-0.15, 0.45]
     """
 
     cell: float = 0.3
     ox: float = 0.0
     oy: float = 0.0
+    angle_deg: float = 0.0
+
+    def to_grid(self, x: Any, y: Any) -> tuple[Any, Any]:
+        """Positioning-frame coordinates (scalars or arrays, metres) in the grid's frame."""
+        if self.angle_deg == 0.0:
+            return x, y
+        t = np.radians(self.angle_deg)
+        dx, dy = np.subtract(x, self.ox), np.subtract(y, self.oy)
+        return (self.ox + np.cos(t) * dx + np.sin(t) * dy,
+                self.oy - np.sin(t) * dx + np.cos(t) * dy)
+
+    def to_world(self, u: Any, v: Any) -> tuple[Any, Any]:
+        """Grid-frame coordinates (scalars or arrays, metres) in the positioning frame."""
+        if self.angle_deg == 0.0:
+            return u, v
+        t = np.radians(self.angle_deg)
+        du, dv = np.subtract(u, self.ox), np.subtract(v, self.oy)
+        return (self.ox + np.cos(t) * du - np.sin(t) * dv,
+                self.oy + np.sin(t) * du + np.cos(t) * dv)
 
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        """Return the cell holding point ``(x, y)``."""
-        return int(np.floor((x - self.ox) / self.cell)), int(np.floor((y - self.oy) / self.cell))
+        """Return the cell holding point ``(x, y)`` (positioning frame)."""
+        u, v = self.to_grid(x, y)
+        return int(np.floor((u - self.ox) / self.cell)), int(np.floor((v - self.oy) / self.cell))
 
     def centre(self, ix: float, iy: float) -> tuple[float, float]:
-        """Return the metric centre of cell ``(ix, iy)``."""
-        return self.ox + (ix + 0.5) * self.cell, self.oy + (iy + 0.5) * self.cell
+        """Return the metric centre of cell ``(ix, iy)`` (positioning frame)."""
+        x, y = self.to_world(self.ox + (ix + 0.5) * self.cell, self.oy + (iy + 0.5) * self.cell)
+        return float(x), float(y)
 
 
 @dataclass(slots=True)

@@ -63,7 +63,7 @@ def votes_dir(state_dir: Path, day: str) -> Path:
 
 def _linkage_params(settings: Settings) -> dict[str, float]:
     lk = settings.linkage
-    return {
+    params = {
         "cell": lk.cell,
         "ox": lk.origin_x,
         "oy": lk.origin_y,
@@ -71,6 +71,9 @@ def _linkage_params(settings: Settings) -> dict[str, float]:
         "ll": lk.ll,
         "max_speed": settings.ingest.max_speed,
     }
+    if lk.angle_deg:  # only when set, so the votes of sites that never set it stay current
+        params["angle_deg"] = lk.angle_deg
+    return params
 
 
 def _fingerprint(path: Path) -> dict[str, int]:

@@ -106,7 +106,8 @@ def render_occupancy(ld: LinkageDiagram, out_dir: Path | str) -> list[Path]:
             kw["norm"] = LogNorm(vmin=1, vmax=max(int(raster.max()), 2))
         im = ax.imshow(data, **kw)
         fig.colorbar(im, ax=ax, label="sightings per cell", shrink=0.8)
-        ax.set_title(f"{title}\n{int(ld.sightings.sum()):,} sightings, cell {ld.grid.cell:g} m")
+        ax.set_title(f"{title}\n{int(ld.sightings.sum()):,} sightings, cell {ld.grid.cell:g} m"
+                     f"{_frame_note(ld)}")
         paths.append(_save(fig, out / name))
     return paths
 
@@ -159,8 +160,15 @@ def render_diagram(ld: LinkageDiagram, out_dir: Path | str) -> Path:
     n_voted = int((ld.votes > 0).sum())
     ax.set_title("Thresholded Linkage Diagram (paper Fig. 8)\n"
                  f"{int(ld.linked.sum()):,} of {n_voted:,} voted edges linked, "
-                 f"cell {ld.grid.cell:g} m")
+                 f"cell {ld.grid.cell:g} m{_frame_note(ld)}")
     return _save(fig, Path(out_dir) / "fig8_linkage_diagram.png")
+
+
+def _frame_note(ld: LinkageDiagram) -> str:
+    """A caption's note when the cells (and so the figure's axes) are turned against the
+    positioning frame (``linkage.angle_deg``)."""
+    a = ld.grid.angle_deg
+    return f", axes of the cells, at {a:g}° to the positioning frame" if a else ""
 
 
 def render(ld: LinkageDiagram, out_dir: Path | str, *,

@@ -54,7 +54,8 @@ def _grid(settings: Settings, cell: float | None, origin: str | None) -> Grid:
     from treadmap.model import Grid
 
     ox, oy = _origin(origin, settings)
-    return Grid(cell if cell is not None else settings.linkage.cell, ox, oy)
+    return Grid(cell if cell is not None else settings.linkage.cell, ox, oy,
+                settings.linkage.angle_deg)
 
 
 def _lls(text: str) -> list[float]:
@@ -176,7 +177,7 @@ def tune(
     Example: treadmap tune sightings.csv --lls 0,0.1,0.2,0.3,0.4,0.6,0.8,1
     """
     from treadmap.cli import settings_of
-    from treadmap.linkage import segments_of_table, settle_ll
+    from treadmap.linkage import HEADING_SPREAD_DEG, segments_of_table, settle_ll, walking_angle
 
     settings = settings_of(ctx)
     if not 0 < tol < 1:
@@ -206,6 +207,13 @@ def tune(
             w.writerows([f"{v:g}", m] for v, m in curve)
     console.print(f"the curve settles at LL = {settle:g} m (band {tol:g} of the total drop)",
                   highlight=False)
+    heading, share = walking_angle(table, lt=lt_v)
+    console.print(f"people walk mostly at {heading:g}° (mod 90°) to the positioning frame "
+                  f"({share:.0%} of the metres walked within "
+                  f"±{HEADING_SPREAD_DEG}°); linkage.angle_deg is "
+                  f"{settings.linkage.angle_deg:g}. Where corridors carry the walking, that "
+                  "is the angle of the main walls: set linkage.angle_deg to it to lay the "
+                  "cells along them.", highlight=False)
 
 
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:

@@ -28,7 +28,7 @@ from treadmap.model import LinkageDiagram, Topology
 from treadmap.topology.linked import free_space_estimate, linked_space
 from treadmap.topology.mapmode import analyse_plan, plan_space, segment_plan
 from treadmap.topology.movement import movement_space
-from treadmap.topology.pipeline import TopologyResult, analyse
+from treadmap.topology.pipeline import TopologyResult, analyse, in_positioning_frame
 from treadmap.topology.routes import Route, backbone_route, shortest_cell_route
 from treadmap.topology.space import Space
 
@@ -52,9 +52,15 @@ __all__ = [
 
 def analyse_diagram(ld: LinkageDiagram, *,
                     settings: TopologySettings | None = None) -> TopologyResult:
-    """Every product of the topology stage in movement mode (see :class:`TopologyResult`)."""
+    """Every product of the topology stage in movement mode (see :class:`TopologyResult`).
+
+    The rasters lie in the frame of the diagram's grid (cells along their axes); the
+    topology is turned back into the positioning frame (:func:`in_positioning_frame`)."""
     space = movement_space(ld)
-    return analyse(space, settings=settings, mode="movement")
+    res = analyse(space, settings=settings, mode="movement")
+    res.grid = ld.grid
+    res.topology = in_positioning_frame(res.topology, ld.grid)
+    return res
 
 
 def build_topology(ld: LinkageDiagram, *, settings: TopologySettings | None = None) -> Topology:

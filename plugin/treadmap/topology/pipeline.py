@@ -25,12 +25,14 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
+from shapely.affinity import rotate
 from shapely.geometry import LineString
 
 from treadmap.config import TopologySettings
 from treadmap.model import (
     BackbonePath,
     Doorway,
+    Grid,
     Region,
     SpaceKind,
     SpaceObject,
@@ -120,6 +122,10 @@ class TopologyResult:
         Candidate regions, accepted doorways and the room labels.
     objects : list of FoundObject
     topology : treadmap.model.Topology
+        In the positioning frame.
+    grid : treadmap.model.Grid or None
+        Movement mode: the Linkage Diagram's grid. The rasters above lie in its frame, turned
+        by ``grid.angle_deg`` from the positioning frame (:func:`in_positioning_frame`).
     """
 
     space: Space
@@ -130,6 +136,7 @@ class TopologyResult:
     partition: Partition
     objects: list[FoundObject]
     topology: Topology = field(default_factory=Topology)
+    grid: Grid | None = None
 
 
 def drop_specks(space: Space, *, min_area_m2: float) -> Space:
@@ -579,5 +586,45 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
         "backbone_nodes": res.backbone.number_of_nodes(),
         "backbone_edges": res.backbone.number_of_edges(),
     }
+    return Topology(regions=regions, doorways=doorways, objects=objects, waypoints=waypoints,
+                    paths=paths, meta=meta)
+
+
+def in_positioning_frame(topo: Topology, grid: Grid) -> Topology:
+    """*topo*, computed in the frame of *grid* (its cells along the axes), turned back into
+    the positioning frame: every geometry turned by ``grid.angle_deg`` about the grid's
+    origin, objects' orientations with it. Ids stay as made in the grid's frame (stable while
+    the grid is). With an angle of 0, *topo* itself.
+
+    Examples
+    --------
+    >>> from shapely.geometry import box
+    >>> from treadmap.model import Region
+    >>> t = Topology(regions=[Region(id="R", polygon=box(1, 0, 2, 1), area_m2=1.0)],
+    ...              waypoints=[Waypoint(id="W", x=1.0, y=0.0, clearance_m=0.5)])
+    >>> t = in_positioning_frame(t, Grid(0.3, 0.0, 0.0, 90.0))
+    >>> [round(v, 6) for v in t.regions[0].polygon.bounds], round(t.waypoints[0].y, 6)
+    ([-1.0, 1.0, 0.0, 2.0], 1.0)
+    """
+    if grid.angle_deg == 0.0:
+        return topo
+    angle, origin = grid.angle_deg, (grid.ox, grid.oy)
+
+    def turned(g: Any) -> Any:
+        return rotate(g, angle, origin=origin)
+
+    def point(x: float, y: float) -> tuple[float, float]:
+        u, v = grid.to_world(x, y)
+        return float(u), float(v)
+
+    regions = [replace(r, polygon=turned(r.polygon)) for r in topo.regions]
+    doorways = [replace(d, line=turned(d.line)) for d in topo.doorways]
+    objects = [replace(o, polygon=turned(o.polygon),
+                       orientation_deg=float((o.orientation_deg + angle) % 180.0))
+               for o in topo.objects]
+    waypoints = [replace(w, x=point(w.x, w.y)[0], y=point(w.x, w.y)[1])
+                 for w in topo.waypoints]
+    paths = [replace(p, coords=[point(x, y) for x, y in p.coords]) for p in topo.paths]
+    meta = {**topo.meta, "grid_angle_deg": angle}
     return Topology(regions=regions, doorways=doorways, objects=objects, waypoints=waypoints,
                     paths=paths, meta=meta)

@@ -91,11 +91,16 @@ def backbone_route(
     space = result.space
     free = space.free
     skel = result.skeleton.mask
+    grid = result.grid if result.grid is not None and result.grid.angle_deg else None
+    world_start, world_goal = start_xy, goal_xy
+    if grid is not None:  # the rasters lie in the grid's frame
+        start_xy = tuple(map(float, grid.to_grid(*start_xy)))  # type: ignore[assignment]
+        goal_xy = tuple(map(float, grid.to_grid(*goal_xy)))  # type: ignore[assignment]
     ends = []
-    for xy in (start_xy, goal_xy):
+    for xy, said in ((start_xy, world_start), (goal_xy, world_goal)):
         j, i = space.to_ji(*xy)
         if not space.inside(j, i) or not free[j, i]:
-            raise TopologyError(f"point {xy} is not in free (linked) space")
+            raise TopologyError(f"point {said} is not in free (linked) space")
         ends.append((j, i))
     if not skel.any():
         raise TopologyError("empty skeleton: no backbone route")
@@ -108,7 +113,8 @@ def backbone_route(
         cand = np.where(skel & np.isfinite(cum), cum, np.inf)
         k = int(np.argmin(cand))
         if not np.isfinite(cand.flat[k]):
-            raise TopologyError(f"point {space.to_xy(*e)} cannot reach the backbone")
+            raise TopologyError(f"point {world_start if e == ends[0] else world_goal} cannot "
+                                "reach the backbone")
         hit = (k // free.shape[1], k % free.shape[1])
         legs.append(_traceback(mcp, hit))
     clear = result.skeleton.clearance
@@ -118,15 +124,17 @@ def backbone_route(
     a, b = legs[0][-1], legs[1][-1]
     cum, _ = mcp.find_costs([a], [b])
     if not np.isfinite(cum[b]):
-        raise TopologyError(f"no backbone route from {start_xy} to {goal_xy}")
+        raise TopologyError(f"no backbone route from {world_start} to {world_goal}")
     middle = _traceback(mcp, b)
     pix = legs[0] + middle[1:] + legs[1][::-1][1:]
     js = np.array([p[0] for p in pix], dtype=np.float64)
     is_ = np.array([p[1] for p in pix], dtype=np.float64)
     xs, ys = space.to_xy(js, is_)
-    coords = [(float(start_xy[0]), float(start_xy[1]))]
+    if grid is not None:
+        xs, ys = grid.to_world(xs, ys)
+    coords = [(float(world_start[0]), float(world_start[1]))]
     coords += [(float(x), float(y)) for x, y in zip(xs, ys, strict=True)]
-    coords.append((float(goal_xy[0]), float(goal_xy[1])))
+    coords.append((float(world_goal[0]), float(world_goal[1])))
     arr = np.asarray(coords)
     length = float(np.hypot(*np.diff(arr, axis=0).T).sum())
     return Route(coords=coords, length_m=length)
