@@ -240,6 +240,18 @@ def test_cells_laid_along_a_building_that_lies_askew_in_the_frame(demo_sightings
         best = max(back.intersection(p.polygon).area / back.union(p.polygon).area
                    for p in plain.regions)
         assert best > 0.95, (r.id, best)
+    # treadmap tune reports the walking heading and the walls' angle, both about 30°
+    from typer.testing import CliRunner
+
+    from treadmap.cli import app
+
+    res = CliRunner().invoke(app, ["--state", str(tmp_path / "tune"), "tune", str(askew),
+                                   "--lls", "0.2,0.4"], catch_exceptions=False)
+    said = " ".join(res.output.split())
+    assert res.exit_code == 0, said
+    walk = float(said.split("people walk mostly at ")[1].split("°")[0])
+    walls = float(said.split("run at about ")[1].split("°")[0])
+    assert abs(walk - 30.0) < 2.0 and abs(walls - 30.0) <= 5.0, said
     # without the angle the same sightings give other cells (walls as staircases)
     s = load_settings(None, env={}, state=tmp_path / "askew-axes")
     ingest_paths(s, [askew])

@@ -214,6 +214,36 @@ def tune(
                   f"{settings.linkage.angle_deg:g}. Where corridors carry the walking, that "
                   "is the angle of the main walls: set linkage.angle_deg to it to lay the "
                   "cells along them.", highlight=False)
+    walls = _walls_angle(table, settings, grid, lt_v)
+    if walls is not None:
+        angle, there, along = walls
+        console.print(f"the walls (straight edges of the walked floor) run at about {angle:g}° "
+                      f"(± 5°) to the positioning frame: {there:.0f} m of straight wall seen "
+                      f"there, {along:.0f} m along the cells' axes", highlight=False)
+
+
+def _walls_angle(table: Any, settings: Settings, grid: Grid,
+                 lt: float) -> tuple[float, float, float] | None:
+    """The walls' angle to the positioning frame (:func:`treadmap.topology.walked.wall_angle`
+    on the sightings' Linkage Diagram at the configured LL), or None without linked space."""
+    from treadmap.errors import TopologyError
+    from treadmap.linkage import votes_of_table
+
+    try:
+        from treadmap.topology.movement import movement_space
+        from treadmap.topology.walked import wall_angle
+
+        ld = votes_of_table(table, grid=grid, lt=lt, ll=settings.linkage.ll,
+                            keep=settings.linkage.keep)
+        if not ld.linked.any():
+            return None
+        angle, there, along = wall_angle(movement_space(ld))
+    except (ImportError, TopologyError):
+        return None
+    if there <= 0.0:  # no straight edge anywhere: nothing to say
+        return None
+    turned = (angle + grid.angle_deg + 45.0) % 90.0 - 45.0
+    return round(turned, 1) + 0.0, there, along
 
 
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:

@@ -594,6 +594,59 @@ def _turned_view(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_],
     return _View(vw[box], vf[box], back)
 
 
+#: Turns whose views see at least this share of the most wall are on the plateau round the
+#: walls' angle (:func:`wall_angle`).
+WALL_ANGLE_FLAT = 0.9
+
+
+def wall_angle(space: Space, *, floor: Space | None = None) -> tuple[float, float, float]:
+    """The angle (degrees, in [-45°, 45°)) of the building's main walls to the raster's axes,
+    and the walls seen there and along the axes (metres, :func:`_straight_edges_m`).
+
+    The view that sees the most wall, of views turned by ``OBLIQUE_STEP_DEG``, then of views a
+    degree apart within half a step of it (ties: the smaller turn). An edge counts as straight
+    within ``EDGE_JAG_PX`` pixels over ``WALL_RUN_M``, so the angle is good to a few degrees
+    (2° on the dev plans turned by 30°): it tells which way the walls run, the walking heading
+    (:func:`treadmap.linkage.walking_angle`) refines it where corridors carry the walking.
+    ``treadmap tune`` reports both, for ``linkage.angle_deg``.
+
+    Examples
+    --------
+    A corridor band 1.5 m deep and 18 m long along a wall at 36°:
+
+    >>> jj, ii = np.mgrid[0:160, 0:160].astype(float) - 80
+    >>> t = np.radians(36.0)
+    >>> along, across = ii * np.cos(t) + jj * np.sin(t), jj * np.cos(t) - ii * np.sin(t)
+    >>> free = (np.abs(along) <= 60) & (np.abs(across) < 5)
+    >>> angle, there, axes = wall_angle(Space(free=free, res=0.15))
+    >>> abs(angle - 36.0) <= 2.0, there > 2 * 15.0 > axes
+    (True, True)
+    """
+    res = space.res
+    w0 = (walked_floor(space) if floor is None else floor).free
+
+    def walls(deg: int) -> float:
+        d = deg % 90
+        view = w0 if d == 0 else _turned_view(w0, space.free, float(d)).walked
+        return _straight_edges_m(view, res)
+
+    step = int(OBLIQUE_STEP_DEG)
+    seen = {d: walls(d) for d in range(0, 90, step)}
+    best = max(sorted(seen), key=seen.__getitem__)
+    near = list(range(best - step, best + step + 1))
+    for d in near:
+        if d % 90 not in seen:
+            seen[d % 90] = walls(d)
+    # an edge stays straight within the jag tolerance over a few degrees of turn: the middle
+    # of the turns that see nearly the most wall
+    top = max(seen[d % 90] for d in near)
+    flat = [d for d in near if seen[d % 90] >= WALL_ANGLE_FLAT * top]
+    mid = round(float(np.mean(flat)))
+    # a view turned by +d (raster rows are y, columns x) shows walls at -d along its axes
+    angle = float((45 - mid) % 90 - 45)
+    return angle, seen[mid % 90], seen[0]
+
+
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
                    res: float, *, space: Space | None = None) -> list[CriticalPoint]:
     """*doors* with ``walled`` set on those within ``SAME_DOOR_M`` of a wall crossing
