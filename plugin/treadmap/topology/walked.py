@@ -511,10 +511,11 @@ def _straight_edges_m(w: npt.NDArray[np.bool_], res: float) -> float:
             jagged = edge.copy()
             for k in range(1, EDGE_JAG_PX + 1):
                 jagged[k:] |= edge[:-k]
-            lab, n = ndi.label(jagged, structure=[[0, 0, 0], [1, 1, 1], [0, 0, 0]])
-            if n:
-                lengths = np.array([b[1].stop - b[1].start for b in ndi.find_objects(lab)])
-                total += int(lengths[lengths >= run].sum())
+            # runs along the rows: a column of False between rows keeps them apart
+            flat = np.pad(jagged, ((0, 0), (1, 1))).ravel().astype(np.int8)
+            step = np.diff(flat)
+            lengths = np.flatnonzero(step == -1) - np.flatnonzero(step == 1)
+            total += int(lengths[lengths >= run].sum())
     return float(total) * res
 
 
