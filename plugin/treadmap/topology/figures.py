@@ -40,6 +40,11 @@ def _base(res: TopologyResult, title: str) -> tuple[Any, Any]:
     ax.set_title(title)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    if res.grid is not None and res.grid.angle_deg:
+        # the rasters lie on the cells' axes (linkage.angle_deg), not the positioning frame's
+        ax.set_xlabel(f"x along the cells (m), at {res.grid.angle_deg:g}° to the positioning "
+                      "frame")
+        ax.set_ylabel("y along the cells (m)")
     ax.set_aspect("equal")
     return fig, ax
 
