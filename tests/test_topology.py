@@ -386,6 +386,42 @@ def test_shortest_cell_route_follows_links() -> None:
         assert (a, b) in linked or (b, a) in linked
 
 
+def test_routes_on_cells_turned_against_the_frame_take_and_give_frame_points() -> None:
+    """The two rooms' walks turned by 30° about the origin, the cells turned with them
+    (``linkage.angle_deg``): both routes start and end at the points asked for, in the
+    positioning frame, run through free space there (the turned rooms) and are as long as on
+    the straight rooms."""
+    from treadmap.model import Grid
+    from treadmap.topology import analyse_diagram
+
+    table = walk_sightings(two_rooms_plan(), people=8, trips=80, seed=1)
+    t = np.radians(30.0)
+    x, y = table.column("x").to_numpy(), table.column("y").to_numpy()
+    turned = table.set_column(table.schema.get_field_index("x"), "x",
+                              pa.array(np.cos(t) * x - np.sin(t) * y))
+    turned = turned.set_column(turned.schema.get_field_index("y"), "y",
+                               pa.array(np.sin(t) * x + np.cos(t) * y))
+
+    def frame(p: tuple[float, float]) -> tuple[float, float]:
+        return (float(np.cos(t) * p[0] - np.sin(t) * p[1]),
+                float(np.sin(t) * p[0] + np.cos(t) * p[1]))
+
+    straight = votes_of_table(table, grid=Grid(0.3), lt=5.0, ll=0.4, keep=0.6)
+    askew = votes_of_table(turned, grid=Grid(0.3, 0.0, 0.0, 30.0), lt=5.0, ll=0.4, keep=0.6)
+    start, goal = (1.0, 2.25), (7.5, 2.25)
+    a, b = shortest_cell_route(straight, start, goal), shortest_cell_route(
+        askew, frame(start), frame(goal))
+    assert abs(a.length_m - b.length_m) < 0.05
+    ra, rb = analyse_diagram(straight), analyse_diagram(askew)
+    c, d = backbone_route(ra, start, goal), backbone_route(rb, frame(start), frame(goal))
+    assert d.coords[0] == frame(start) and d.coords[-1] == frame(goal)
+    assert abs(c.length_m - d.length_m) < 0.05
+    rooms = two_rooms_plan()
+    for u, v in d.coords[1:-1]:  # back on the straight plan, every point is on its floor
+        bx, by = np.cos(t) * u + np.sin(t) * v, -np.sin(t) * u + np.cos(t) * v
+        assert rooms.free[rooms.free.shape[0] - 1 - int(by / RES), int(bx / RES)], (bx, by)
+
+
 def test_merge_wide_openings_merges_only_wider_than_a_door() -> None:
     from treadmap.topology.movement import merge_wide_openings
 
