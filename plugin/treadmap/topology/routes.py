@@ -91,30 +91,25 @@ def backbone_route(
     space = result.space
     free = space.free
     skel = result.skeleton.mask
-    grid = result.grid if result.grid is not None and result.grid.angle_deg else None
-    world_start, world_goal = start_xy, goal_xy
-    if grid is not None:  # the rasters lie in the grid's frame
-        start_xy = tuple(map(float, grid.to_grid(*start_xy)))  # type: ignore[assignment]
-        goal_xy = tuple(map(float, grid.to_grid(*goal_xy)))  # type: ignore[assignment]
+    grid = result.grid  # movement mode: the rasters lie in the grid's frame
     ends = []
-    for xy, said in ((start_xy, world_start), (goal_xy, world_goal)):
-        j, i = space.to_ji(*xy)
+    for xy in (start_xy, goal_xy):
+        j, i = space.to_ji(*(xy if grid is None else map(float, grid.to_grid(*xy))))
         if not space.inside(j, i) or not free[j, i]:
-            raise TopologyError(f"point {said} is not in free (linked) space")
+            raise TopologyError(f"point {xy} is not in free (linked) space")
         ends.append((j, i))
     if not skel.any():
         raise TopologyError("empty skeleton: no backbone route")
     # legs: geodesic distance from each end through free space to the skeleton
     cost_free = np.where(free, 1.0, np.inf)
     legs = []
-    for e in ends:
+    for e, xy in zip(ends, (start_xy, goal_xy), strict=True):
         mcp = MCP_Geometric(cost_free, fully_connected=True)
         cum, _ = mcp.find_costs([e])
         cand = np.where(skel & np.isfinite(cum), cum, np.inf)
         k = int(np.argmin(cand))
         if not np.isfinite(cand.flat[k]):
-            raise TopologyError(f"point {world_start if e == ends[0] else world_goal} cannot "
-                                "reach the backbone")
+            raise TopologyError(f"point {xy} cannot reach the backbone")
         hit = (k // free.shape[1], k % free.shape[1])
         legs.append(_traceback(mcp, hit))
     clear = result.skeleton.clearance
@@ -124,7 +119,7 @@ def backbone_route(
     a, b = legs[0][-1], legs[1][-1]
     cum, _ = mcp.find_costs([a], [b])
     if not np.isfinite(cum[b]):
-        raise TopologyError(f"no backbone route from {world_start} to {world_goal}")
+        raise TopologyError(f"no backbone route from {start_xy} to {goal_xy}")
     middle = _traceback(mcp, b)
     pix = legs[0] + middle[1:] + legs[1][::-1][1:]
     js = np.array([p[0] for p in pix], dtype=np.float64)
@@ -132,9 +127,9 @@ def backbone_route(
     xs, ys = space.to_xy(js, is_)
     if grid is not None:
         xs, ys = grid.to_world(xs, ys)
-    coords = [(float(world_start[0]), float(world_start[1]))]
+    coords = [(float(start_xy[0]), float(start_xy[1]))]
     coords += [(float(x), float(y)) for x, y in zip(xs, ys, strict=True)]
-    coords.append((float(world_goal[0]), float(world_goal[1])))
+    coords.append((float(goal_xy[0]), float(goal_xy[1])))
     arr = np.asarray(coords)
     length = float(np.hypot(*np.diff(arr, axis=0).T).sum())
     return Route(coords=coords, length_m=length)

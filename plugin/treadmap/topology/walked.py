@@ -431,17 +431,16 @@ def wall_crossings(space: Space, *, max_width: float,
     w0 = (walked_floor(space) if floor is None else floor).free
     max_px = int(np.floor(max_width / res))
     views = [_View(w0, space.free)] + [
-        _turned_view(w0, space.free, float(deg))
+        _turned_view(w0, space.free, float(deg), res)
         for deg in np.arange(OBLIQUE_STEP_DEG, 90.0 - 1e-9, OBLIQUE_STEP_DEG)]
     walls = [_straight_edges_m(v.walked, res) for v in views]
     found: list[CriticalPoint] = []
     for view, wall_m in zip(views, walls, strict=True):
         main = wall_m >= MAIN_WALLS_SHARE * max(walls)
         lines = view.back(_crossing_lines(view.walked, view.free, res, max_px,
-                                          EDGE_M if main else OBLIQUE_EDGE_M), space.free,
-                          res)
+                                          EDGE_M if main else OBLIQUE_EDGE_M))
         # a crossing seen again in a later view, within SAME_DOOR_M of one found, is that one
-        found += apart_from(lines, found, SAME_DOOR_M / res) if found else lines
+        found += apart_from(lines, found, SAME_DOOR_M / res)
     found.sort(key=lambda c: (c.p, c.q1, c.q2))
     return found
 
@@ -522,17 +521,17 @@ def _straight_edges_m(w: npt.NDArray[np.bool_], res: float) -> float:
 @dataclass
 class _View:
     """Walked floor and lanes on a raster, turned or not (:func:`_turned_view`); *back* puts
-    lines found in the view on the raster of *free* (given with its resolution)."""
+    lines found in the view on the raster it was turned from."""
 
     walked: npt.NDArray[np.bool_]
     free: npt.NDArray[np.bool_]
-    back: Callable[[list[CriticalPoint], npt.NDArray[np.bool_], float],
-                   list[CriticalPoint]] = lambda lines, _free, _res: lines
+    back: Callable[[list[CriticalPoint]], list[CriticalPoint]] = lambda lines: lines
 
 
-def _turned_view(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_],
-                 deg: float) -> _View:
-    """The view of *w0* and *free* turned by *deg* degrees, cut to the floor's box.
+def _turned_view(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], deg: float,
+                 res: float) -> _View:
+    """The view of *w0* and *free* (*res* m/px) turned by *deg* degrees, cut to the floor's
+    box.
 
     The view is resampled by nearest pixel (:func:`scipy.ndimage.affine_transform`). Back on
     the raster, a line's centre must fall on a lane of *free*; each end moves outwards along
@@ -561,29 +560,27 @@ def _turned_view(w0: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_],
         # where view pixel *q* (of the box) lies on the raster
         return np.asarray(rot @ (np.asarray(q, dtype=np.float64) + (r0, c0)) + offset)
 
-    def off_lanes(e: npt.NDArray[np.float64], p: npt.NDArray[np.int64],
-                  f: npt.NDArray[np.bool_]) -> tuple[int, int] | None:
-        # from *e* outwards (away from *p*), the first pixel off the lanes of *f*
+    def off_lanes(e: npt.NDArray[np.float64], p: npt.NDArray[np.int64]) -> tuple[int, int] | None:
+        # from *e* outwards (away from *p*), the first pixel off the lanes of *free*
         d = e - p
         n = float(np.hypot(d[0], d[1]))
         if n == 0.0:
             return None
         for k in range(EDGE_JAG_PX + 3):
             q = np.round(e + k * d / n).astype(np.int64)
-            if not (0 <= q[0] < f.shape[0] and 0 <= q[1] < f.shape[1]):
+            if not (0 <= q[0] < ny and 0 <= q[1] < nx_):
                 return None
-            if not f[q[0], q[1]]:
+            if not free[q[0], q[1]]:
                 return int(q[0]), int(q[1])
         return None
 
-    def back(lines: list[CriticalPoint], f: npt.NDArray[np.bool_],
-             res: float) -> list[CriticalPoint]:
+    def back(lines: list[CriticalPoint]) -> list[CriticalPoint]:
         out: list[CriticalPoint] = []
         for cp in lines:
             p = np.round(at(cp.p)).astype(np.int64)
-            if not (0 <= p[0] < f.shape[0] and 0 <= p[1] < f.shape[1]) or not f[p[0], p[1]]:
+            if not (0 <= p[0] < ny and 0 <= p[1] < nx_) or not free[p[0], p[1]]:
                 continue
-            e1, e2 = off_lanes(at(cp.q1), p, f), off_lanes(at(cp.q2), p, f)
+            e1, e2 = off_lanes(at(cp.q1), p), off_lanes(at(cp.q2), p)
             if e1 is None or e2 is None:
                 continue
             width = float(np.hypot(e1[0] - e2[0], e1[1] - e2[1])) * res
@@ -604,10 +601,11 @@ def wall_angle(space: Space, *, floor: Space | None = None) -> tuple[float, floa
     """The angle (degrees, in [-45°, 45°)) of the building's main walls to the raster's axes,
     and the walls seen there and along the axes (metres, :func:`_straight_edges_m`).
 
-    The view that sees the most wall, of views turned by ``OBLIQUE_STEP_DEG``, then of views a
-    degree apart within half a step of it (ties: the smaller turn). An edge counts as straight
-    within ``EDGE_JAG_PX`` pixels over ``WALL_RUN_M``, so the angle is good to a few degrees
-    (2° on the dev plans turned by 30°): it tells which way the walls run, the walking heading
+    The view that sees the most wall, of views turned by ``OBLIQUE_STEP_DEG``; then, of views a
+    degree apart within a step of it, the middle of those seeing at least ``WALL_ANGLE_FLAT``
+    of the most. An edge counts as straight within ``EDGE_JAG_PX`` pixels over ``WALL_RUN_M``,
+    so the angle is good to a few degrees (1-2° on the dev plans turned by 30°, 5° off on
+    Freiburg 101): it tells which way the walls run, the walking heading
     (:func:`treadmap.linkage.walking_angle`) refines it where corridors carry the walking.
     ``treadmap tune`` reports both, for ``linkage.angle_deg``.
 
@@ -628,7 +626,7 @@ def wall_angle(space: Space, *, floor: Space | None = None) -> tuple[float, floa
 
     def walls(deg: int) -> float:
         d = deg % 90
-        view = w0 if d == 0 else _turned_view(w0, space.free, float(d)).walked
+        view = w0 if d == 0 else _turned_view(w0, space.free, float(d), res).walked
         return _straight_edges_m(view, res)
 
     step = int(OBLIQUE_STEP_DEG)
