@@ -622,8 +622,8 @@ def in_positioning_frame(topo: Topology, grid: Grid) -> Topology:
     objects = [replace(o, polygon=turned(o.polygon),
                        orientation_deg=float((o.orientation_deg + angle) % 180.0))
                for o in topo.objects]
-    waypoints = [replace(w, x=point(w.x, w.y)[0], y=point(w.x, w.y)[1])
-                 for w in topo.waypoints]
+    waypoints = [replace(w, x=x, y=y)
+                 for w, (x, y) in ((w, point(w.x, w.y)) for w in topo.waypoints)]
     paths = [replace(p, coords=[point(x, y) for x, y in p.coords]) for p in topo.paths]
     meta = {**topo.meta, "grid_angle_deg": angle}
     return Topology(regions=regions, doorways=doorways, objects=objects, waypoints=waypoints,
