@@ -17,6 +17,7 @@ the doorways of the walked floor's own map-mode segmentation.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -163,99 +164,104 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
     door_width = float(_setting(settings, "door_width", 1.5))
     min_room_area = float(_setting(settings, "min_room_area", 1.0))
     door_ratio = float(_setting(settings, "door_ratio", DEFAULT_DOOR_RATIO))
-    if mode == "movement":
-        # the lanes through a door are as wide as the door plus the spread of the positioning
-        # error on both sides (0.3 m r95 week of the 14 dev plans: mean best IoU +0.012,
-        # adjacency F1 +0.037)
-        door_width += 2.0 * space.noise
-        floor = walked_floor(space)  # before the specks go: they are floor of the rooms too
-    seen = space
-    space = drop_specks(space, min_area_m2=min_room_area)
-    skel = skeleton_of(space)
-    g = skeleton_graph(skel, space.res)
-    backbone = simplify(g)
-    if mode == "movement":
-        # the lanes closed into walked floor: it narrows at a door, where the door is placed
-        lanes_floor = walked_floor(space)
-        pts = _found_by(bridge_doors(
-            g, skel, space, max_width=door_width,
-            floor_clearance=clearance_field(lanes_floor.free, space.res)[0]), "bridge")
-        bridged = [c.p for c in pts]
-        # a pair's doorway this near a bridge's is that door again (seeds 1 / 2: doorway F1
-        # +0.007 / +0.012 against 0.5 m)
-        pts += apart_from(_found_by(pair_doors(g, skel, space, max_width=door_width), "pair"),
-                          pts, NESTED_DOOR_M / space.res)
-        # rooms entered by several lanes through one door: one passage of walked floor
-        pts += _found_by(walked_doors(space, pts, max_width=door_width,
-                                      min_area_m2=min_room_area, rooms_at=bridged,
-                                      floor=lanes_floor), "walked")
-        # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
-        # a doorway found there already moves into the wall and keeps its room however small,
-        # others are new doorways
-        crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
-        pts = wall_confirmed(pts, crossings, space.res, space=space)
-        pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
-        # people squeeze through a door: the lanes across it are no wider than the door. Seen
-        # with error σ they spread about ±2σ, so narrower lanes are no door's, unless a wall is
-        # seen beside them (0.3 m r95 week, σ ≈ 0.12 m: mean best IoU +0.005, doorway F1 +0.011,
-        # recall +0.012, precision and adjacency F1 -0.002; walled ones too: adjacency -0.011)
-        min_width = narrowest_lane(space)
-        pts = [c for c in pts if c.width <= door_width and (c.walled or c.width >= min_width)]
-        # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
-        pts = seen_narrowings(space, pts)
-        # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
-        pts = outside_room_pieces(space, pts)
-        labels, cuts = cut_regions(space, pts)
-        # a room found by its seat, or behind a wall, is small: the lanes beyond its doorway
-        # are all it shows
-        seat_px = SEAT_ROOM_M2 / space.res ** 2
-        area = np.bincount(labels.ravel())
-        part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
-                      keep=_kept_rooms(cuts, np.arange(len(area)), area,
-                                       lambda q: float(area[q]), min_px=seat_px))
-        known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
-                  max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
-        extent = _extents(part.rooms, space.res)
-        for a, b, cp in gap_doors(space, part.rooms, known=known):
-            small = [r for r in (a, b) if extent.get(r, 0.0) < MIN_ROOM_EXTENT_M]
-            if small:
-                # a fragment of a room cut off by a dead spot, not a room behind a door
-                keep, drop = (b, a) if a in small else (a, b)
+    # one worker for the walked floor (movement mode); idle and threadless in map mode
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="treadmap-walked") as pool:
+        if mode == "movement":
+            # the lanes through a door are as wide as the door plus the spread of the positioning
+            # error on both sides (0.3 m r95 week of the 14 dev plans: mean best IoU +0.012,
+            # adjacency F1 +0.037)
+            door_width += 2.0 * space.noise
+            floor = walked_floor(space)  # before the specks go: they are floor of the rooms too
+            # its map-mode segmentation needs nothing the lanes' stages find: it runs beside them
+            # (a third of the stage's time, much of it in code that releases the GIL)
+            walked_future = pool.submit(segment_walked_floor, floor, settings=settings)
+        seen = space
+        space = drop_specks(space, min_area_m2=min_room_area)
+        skel = skeleton_of(space)
+        g = skeleton_graph(skel, space.res)
+        backbone = simplify(g)
+        if mode == "movement":
+            # the lanes closed into walked floor: it narrows at a door, where the door is placed
+            lanes_floor = walked_floor(space)
+            pts = _found_by(bridge_doors(
+                g, skel, space, max_width=door_width,
+                floor_clearance=clearance_field(lanes_floor.free, space.res)[0]), "bridge")
+            bridged = [c.p for c in pts]
+            # a pair's doorway this near a bridge's is that door again (seeds 1 / 2: doorway F1
+            # +0.007 / +0.012 against 0.5 m)
+            pts += apart_from(_found_by(pair_doors(g, skel, space, max_width=door_width), "pair"),
+                              pts, NESTED_DOOR_M / space.res)
+            # rooms entered by several lanes through one door: one passage of walked floor
+            pts += _found_by(walked_doors(space, pts, max_width=door_width,
+                                          min_area_m2=min_room_area, rooms_at=bridged,
+                                          floor=lanes_floor), "walked")
+            # a lane leaving a corridor through the straight edge of its walked floor passes a wall:
+            # a doorway found there already moves into the wall and keeps its room however small,
+            # others are new doorways
+            crossings = wall_crossings(space, max_width=door_width, floor=lanes_floor)
+            pts = wall_confirmed(pts, crossings, space.res, space=space)
+            pts += wall_line_doors(space, pts, max_width=door_width, crossings=crossings)
+            # people squeeze through a door: the lanes across it are no wider than the door. Seen
+            # with error σ they spread about ±2σ, so narrower lanes are no door's, unless a wall is
+            # seen beside them (0.3 m r95 week, σ ≈ 0.12 m: mean best IoU +0.005, doorway F1 +0.011,
+            # recall +0.012, precision and adjacency F1 -0.002; walled ones too: adjacency -0.011)
+            min_width = narrowest_lane(space)
+            pts = [c for c in pts if c.width <= door_width and (c.walled or c.width >= min_width)]
+            # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
+            pts = seen_narrowings(space, pts)
+            # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
+            pts = outside_room_pieces(space, pts)
+            labels, cuts = cut_regions(space, pts)
+            # a room found by its seat, or behind a wall, is small: the lanes beyond its doorway
+            # are all it shows
+            seat_px = SEAT_ROOM_M2 / space.res ** 2
+            area = np.bincount(labels.ravel())
+            part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
+                          keep=_kept_rooms(cuts, np.arange(len(area)), area,
+                                           lambda q: float(area[q]), min_px=seat_px))
+            known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
+                      max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
+            extent = _extents(part.rooms, space.res)
+            for a, b, cp in gap_doors(space, part.rooms, known=known):
+                small = [r for r in (a, b) if extent.get(r, 0.0) < MIN_ROOM_EXTENT_M]
+                if small:
+                    # a fragment of a room cut off by a dead spot, not a room behind a door
+                    keep, drop = (b, a) if a in small else (a, b)
+                    _merge_region(part, keep, drop, extent)
+                    continue
+                part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5,
+                                     flow=line_flow(space, *line_pixels(cp, space.shape))))
+                part.doors.append(len(part.cuts) - 1)
+            _one_space_per_opening(part, space.res, extent)
+            # regions touching along well over a door's width are one room split at a lane branch,
+            # unless a wall is known between them
+            walled = {(min(a, b), max(a, b)) for a, b in (
+                (int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
+                for k in part.doors if part.cuts[k].point.walled)}
+            wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width,
+                                       apart=walled)
+            for keep, drop in wide:
                 _merge_region(part, keep, drop, extent)
-                continue
-            part.cuts.append(Cut(point=cp, a=a, b=b, door=True, confidence=0.5,
-                                 flow=line_flow(space, *line_pixels(cp, space.shape))))
-            part.doors.append(len(part.cuts) - 1)
-        _one_space_per_opening(part, space.res, extent)
-        # regions touching along well over a door's width are one room split at a lane branch,
-        # unless a wall is known between them
-        walled = {(min(a, b), max(a, b)) for a, b in (
-            (int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
-            for k in part.doors if part.cuts[k].point.walled)}
-        wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width,
-                                   apart=walled)
-        for keep, drop in wide:
-            _merge_region(part, keep, drop, extent)
-        _absorb_fragments(part, space.res, extent, keep=_kept_rooms(
-            (part.cuts[k] for k in part.doors), part.room_of, np.bincount(part.rooms.ravel()),
-            lambda q: extent.get(q, 0.0), min_px=seat_px))
-        _one_door_per_opening(part, space, door_width=door_width)
-        walked = segment_walked_floor(floor, settings=settings)
-        if walked is not None:
-            part = split_at_walked_doors(space, part, walked, min_extent=MIN_ROOM_EXTENT_M,
-                                         max_width=door_width)
-        part.rooms = sitting_places(seen, space, part.rooms)
-    else:
-        pts = dedupe(critical_points(g, skel, space.free, space.res,
-                                     max_clearance=door_width / 2), space.res)
-        labels, cuts = cut_regions(space, pts)
-        part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
-                      min_room_area=min_room_area)
-    if mode == "movement":
-        objs = find_objects(space, part.rooms, min_area_m2=MIN_OBJECT_AREA_M2,
-                            min_width_m=MIN_OBJECT_WIDTH_M, min_fill=MIN_OBJECT_FILL)
-    else:
-        objs = find_objects(space, part.rooms, min_area_m2=0.1)
+            _absorb_fragments(part, space.res, extent, keep=_kept_rooms(
+                (part.cuts[k] for k in part.doors), part.room_of, np.bincount(part.rooms.ravel()),
+                lambda q: extent.get(q, 0.0), min_px=seat_px))
+            _one_door_per_opening(part, space, door_width=door_width)
+            walked = walked_future.result()
+            if walked is not None:
+                part = split_at_walked_doors(space, part, walked, min_extent=MIN_ROOM_EXTENT_M,
+                                             max_width=door_width)
+            part.rooms = sitting_places(seen, space, part.rooms)
+        else:
+            pts = dedupe(critical_points(g, skel, space.free, space.res,
+                                         max_clearance=door_width / 2), space.res)
+            labels, cuts = cut_regions(space, pts)
+            part = decide(space, skel, labels, cuts, door_ratio=door_ratio,
+                          min_room_area=min_room_area)
+        if mode == "movement":
+            objs = find_objects(space, part.rooms, min_area_m2=MIN_OBJECT_AREA_M2,
+                                min_width_m=MIN_OBJECT_WIDTH_M, min_fill=MIN_OBJECT_FILL)
+        else:
+            objs = find_objects(space, part.rooms, min_area_m2=0.1)
     res = TopologyResult(space=space, skeleton=skel, graph=g, backbone=backbone, critical=pts,
                          partition=part, objects=objs)
     res.topology = to_topology(res, mode=mode)
