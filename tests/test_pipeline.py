@@ -252,8 +252,27 @@ def test_cells_laid_along_a_building_that_lies_askew_in_the_frame(demo_sightings
     walk = float(said.split("people walk mostly at ")[1].split("°")[0])
     walls = float(said.split("run at about ")[1].split("°")[0])
     assert abs(walk - 30.0) < 2.0 and abs(walls - 30.0) <= 5.0, said
-    # without the angle the same sightings give other cells (walls as staircases)
-    s = load_settings(None, env={}, state=tmp_path / "askew-axes")
+    # left to itself (linkage.auto_angle), the first refresh finds the angle and pins it;
+    # the plain site keeps the frame's axes
+    from treadmap import alignment
+
+    assert alignment.read_pinned(tmp_path / "plain").angle_deg == 0.0
+    s = load_settings(None, env={}, state=tmp_path / "askew-auto")
+    ingest_paths(s, [askew])
+    result = pipeline.refresh(s, publish=False)
+    pinned = alignment.read_pinned(tmp_path / "askew-auto")
+    assert abs(pinned.angle_deg - 30.0) < 2.0 and pinned.walls_m > 2 * pinned.axes_m, pinned
+    assert any("laid at" in n for n in result.notes), result.notes
+    auto = pipeline.load_topology(s)
+    assert auto.meta["grid_angle_deg"] == pinned.angle_deg
+    # later commands read the pinned angle; a second refresh votes nothing again
+    again = load_settings(None, env={}, state=tmp_path / "askew-auto")
+    assert again.linkage.angle_deg == pinned.angle_deg
+    assert pipeline.refresh(again, publish=False).days_processed == []
+    # with auto_angle off the same sightings give other cells (walls as staircases)
+    s = load_settings(None, env={"TREADMAP_LINKAGE_AUTO_ANGLE": "false"},
+                      state=tmp_path / "askew-axes")
     ingest_paths(s, [askew])
     pipeline.refresh(s, publish=False)
     assert "grid_angle_deg" not in pipeline.load_topology(s).meta
+    assert alignment.read_pinned(tmp_path / "askew-axes") is None

@@ -18,13 +18,14 @@ of record.
 Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
-        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30] [--json rows.json]
+        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]] [--json rows.json]
 
 ``--turn DEG`` asks whether the method depends on how the building lies in the positioning
 system's frame: the week's sightings are turned by *DEG* degrees (anticlockwise, and shifted
 by ``TURN_SHIFT_M`` to keep them positive) before the votes, and the topology's geometry is
-turned back before it is scored against the plan's ground truth. The walls then run at that
-angle to the cells of the Linkage Diagram.
+turned back before it is scored against the plan's ground truth. The refresh lays the cells
+along the walls where it can tell their angle (``linkage.auto_angle``); ``--axes`` keeps them
+on the frame's axes, so that the walls run at *DEG* to the cells.
 
 Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
 weeks. To try a variant of the package without touching this checkout, put its ``plugin``
@@ -59,13 +60,13 @@ BIN_LABELS = ("<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m")
 
 #: Routine / SensorModel overrides of the weeks scored (``--routine`` / ``--sensor``, as
 #: ``make eval`` takes them); set by :func:`main` before the workers fork.
-OVERRIDES: dict[str, dict[str, Any]] = {"routine": {}, "sensor": {}}
+OVERRIDES: dict[str, Any] = {"routine": {}, "sensor": {}, "auto_angle": True, "shift": 0.0}
 
 
 def sightings_of(plan: str, seed: int) -> Path:
     """The simulated week of *plan* for *seed* (and :data:`OVERRIDES`) in the eval cache: the
     one ``make eval`` simulated, else (copies by ``tools/coarsen.py``) the newest for *seed*."""
-    cfg = ec.Config(seed=seed, **OVERRIDES)
+    cfg = ec.Config(seed=seed, routine=OVERRIDES["routine"], sensor=OVERRIDES["sensor"])
     exact = ec.sightings_path(plan, cfg)
     if exact.is_file():
         return exact
@@ -134,8 +135,11 @@ def turned_back(doc: dict[str, Any], deg: float) -> dict[str, Any]:
 
 
 def _vote_code() -> str:
+    # the vote stage's code; the cells' angle (alignment.py) also reads the walked floor's
+    # walls (topology/walked.py: walls_along), left out so that topology work keeps its
+    # cache: after changing walls_along on an askew week, delete eval-cache/ld
     files = [ec.PKG / "linkage.py", ec.PKG / "ingest.py", ec.PKG / "pipeline.py",
-             ec.PKG / "config.py", ec.PKG / "model.py"]
+             ec.PKG / "config.py", ec.PKG / "model.py", ec.PKG / "alignment.py"]
     files += sorted(p for p in (ec.ROOT / "jobs").rglob("*") if p.is_file())
     return ec._sha(*(f"{p.relative_to(ec.ROOT)}:{ec._file_sha(p)}" for p in files))
 
@@ -149,7 +153,9 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0,
     if turn:
         sight = turned_sightings(sight, turn)
     parts = [ec._file_sha(sight), _vote_code()] + (
-        [f"angle={grid_angle:g}", f"origin={TURN_SHIFT_M:g}"] if grid_angle else [])
+        [f"angle={grid_angle:g}", f"origin={TURN_SHIFT_M:g}"] if grid_angle else []) + (
+        [] if OVERRIDES["auto_angle"] else ["axes"]) + (
+        [f"shift={OVERRIDES['shift']!r}"] if OVERRIDES["shift"] else [])
     key = ec._sha(*parts)[:16]
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
@@ -161,10 +167,15 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0,
         state = str(Path(tmp) / "state")
         # turned about where the turned week's origin went (TURN_SHIFT_M): --turn θ
         # --grid-angle θ then gives the unturned week's very cells, 300 further along
-        env = {**os.environ, "TREADMAP_LINKAGE_ANGLE_DEG": f"{grid_angle!r}"}
+        env = {**os.environ, "TREADMAP_LINKAGE_ANGLE_DEG": f"{grid_angle!r}",
+               "TREADMAP_LINKAGE_AUTO_ANGLE": str(bool(OVERRIDES["auto_angle"])).lower()}
         if grid_angle:
             env["TREADMAP_LINKAGE_ORIGIN_X"] = env["TREADMAP_LINKAGE_ORIGIN_Y"] = \
                 f"{TURN_SHIFT_M!r}"
+        if OVERRIDES["shift"]:  # the cells moved by a fraction of a cell along both axes
+            for axis in ("X", "Y"):
+                base = float(env.get(f"TREADMAP_LINKAGE_ORIGIN_{axis}", "0"))
+                env[f"TREADMAP_LINKAGE_ORIGIN_{axis}"] = f"{base + OVERRIDES['shift']!r}"
         for args in (["ingest", str(sight)], ["refresh", "--no-publish"]):
             subprocess.run([*ec.TREADMAP, "--state", state, *args], check=True,
                            capture_output=True, env=env)
@@ -266,11 +277,18 @@ def main(argv: list[str] | None = None) -> int:
                     help="turn the sightings by this many degrees (module docstring)")
     ap.add_argument("--grid-angle", type=float, default=0.0,
                     help="the cells at this angle to the frame (linkage.angle_deg)")
+    ap.add_argument("--axes", action="store_true",
+                    help="keep the cells on the frame's axes (linkage.auto_angle = false)")
+    ap.add_argument("--shift", type=float, default=0.0,
+                    help="move the cells' origin by this many metres along x and y (how much "
+                         "the figures depend on where the cell boundaries fall)")
     a = ap.parse_args(argv)
     from treadmap.simulate import Routine, SensorModel
 
     OVERRIDES["routine"] = ec.parse_overrides(a.routine, Routine)
     OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
+    OVERRIDES["auto_angle"] = not a.axes
+    OVERRIDES["shift"] = a.shift
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
         rows = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle) for p in plans]))

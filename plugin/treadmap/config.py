@@ -36,6 +36,9 @@ class LinkageSettings:
     #: set it to the angle of the building's main walls (``treadmap tune`` estimates it from
     #: the walking directions) when the frame does not run along them.
     angle_deg: float = 0.0
+    #: While ``angle_deg`` is 0, the first refresh with enough walking estimates it and pins
+    #: it in ``<state>/grid.json`` (:mod:`treadmap.alignment`); false keeps the frame's axes.
+    auto_angle: bool = True
     lt: float = 5.0
     ll: float = 0.4
     keep: float = 0.6
@@ -246,4 +249,7 @@ def load_settings(
             _apply(sections[sec], {key: value}, f"environment {name}")
     if state is not None:
         settings.state = Path(state)
-    return settings
+    # the cells' angle a refresh pinned for this state (linkage.auto_angle)
+    from treadmap.alignment import apply_pinned
+
+    return apply_pinned(settings)

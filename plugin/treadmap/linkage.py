@@ -1007,6 +1007,13 @@ def walking_angle(table: pa.Table, *, lt: float) -> tuple[float, float]:
     >>> angle, share > 0.9
     (30.0, True)
     """
+    return heading_of(heading_histogram(table, lt=lt))[:2]
+
+
+def heading_histogram(table: pa.Table, *, lt: float) -> npt.NDArray[np.float64]:
+    """Metres walked by heading modulo 90° (``jobs/linkage_headings.sql``): rows metres,
+    metres · cos 4θ and metres · sin 4θ, columns the whole degrees 0–89. Histograms of
+    several days add up (:func:`heading_of` reads them)."""
     prepared = prepare_sightings(table)
     con = _connect()
     try:
@@ -1015,12 +1022,29 @@ def walking_angle(table: pa.Table, *, lt: float) -> tuple[float, float]:
     finally:
         con.close()
     bins = np.asarray(hist.column("bin").to_pylist(), dtype=np.int64) % 90
-    metres, c4, s4 = np.zeros(90), np.zeros(90), np.zeros(90)
-    for arr, name in ((metres, "metres"), (c4, "c4"), (s4, "s4")):
-        np.add.at(arr, bins, np.asarray(hist.column(name).to_pylist(), dtype=np.float64))
+    out = np.zeros((3, 90))
+    for row, name in enumerate(("metres", "c4", "s4")):
+        np.add.at(out[row], bins, np.asarray(hist.column(name).to_pylist(), dtype=np.float64))
+    return out
+
+
+def heading_of(hist: npt.NDArray[np.float64]) -> tuple[float, float, float]:
+    """The heading walked most in a :func:`heading_histogram` (degrees in [-45°, 45°)), the
+    share of the metres walked within ``HEADING_SPREAD_DEG`` of it, and the metres walked
+    (0.0, 0.0, 0.0 for an empty histogram).
+
+    Examples
+    --------
+    >>> hist = np.zeros((3, 90))
+    >>> hist[:, 30] = 10.0, 10.0 * np.cos(np.radians(120.0)), 10.0 * np.sin(np.radians(120.0))
+    >>> hist[0, 75] = 2.0
+    >>> heading_of(hist)
+    (30.0, 0.8333333333333334, 12.0)
+    """
+    metres, c4, s4 = hist
     total = float(metres.sum())
     if total <= 0.0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     ks = np.arange(-HEADING_SPREAD_DEG, HEADING_SPREAD_DEG + 1)
     near = np.array([metres[(b + ks) % 90].sum() for b in range(90)])
     best = int(np.argmax(near))  # ties: the smallest angle
@@ -1028,7 +1052,7 @@ def walking_angle(table: pa.Table, *, lt: float) -> tuple[float, float]:
     mean = np.degrees(np.arctan2(s4[(best + ks) % 90].sum(), c4[(best + ks) % 90].sum())) / 4.0
     # in [-45, 45): a frame a little off the walls reads as a small angle either way
     angle = round((float(mean) + 45.0) % 90.0 - 45.0, 1)
-    return (-45.0 if angle >= 45.0 else angle) + 0.0, float(near[best]) / total
+    return (-45.0 if angle >= 45.0 else angle) + 0.0, float(near[best]) / total, total
 
 
 def segments_of_table(table: pa.Table, *, lt: float) -> pa.Table:

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow.compute as pc
 
-from treadmap import ingest, schedule, state
+from treadmap import alignment, ingest, schedule, state
 from treadmap.config import Settings
 from treadmap.errors import ArchiveError, GraphError, InputError
 from treadmap.model import LinkageDiagram, Topology
@@ -49,6 +49,8 @@ class RefreshResult:
     sightings: int = 0
     counts: dict[str, int] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    #: What the refresh decided on its own, for the operator (the cells' angle pinned).
+    notes: list[str] = field(default_factory=list)
     published: bool = False
     pending: list[str] = field(default_factory=list)
     digest: str | None = None
@@ -460,7 +462,9 @@ def refresh(
        overlap;
     2. record the run in the ``runs`` table (:func:`treadmap.schedule.record_run`: ``ok``,
        ``failed`` with the error, or left ``running`` by a killed process);
-    3. daily votes of the archive days that are new or changed (:func:`compute_daily_votes`);
+    3. the cells' angle, once per state (:func:`treadmap.alignment.align`: with
+       ``linkage.auto_angle``, estimated on the window's days and pinned), then the daily
+       votes of the archive days that are new or changed (:func:`compute_daily_votes`);
     4. the epoch window (:func:`select_window`), its Linkage Diagram and topology
        (:func:`build_epoch`) with the operators' stored decisions re-applied (paper §5);
     5. store the epoch in the DuckDB state (:func:`store_epoch`): it is current from here;
@@ -496,8 +500,12 @@ def refresh(
     wait_s = settings.schedule.lock_timeout
     with schedule.refresh_lock(settings, wait=wait_s != 0, timeout=wait_s), \
             schedule.record_run(settings) as run:
+        settings, notes, warnings = alignment.align(settings, epoch_window(
+            ingest.archived_days(settings.state), until=until,
+            epoch_days=epoch_days if epoch_days is not None else settings.linkage.epoch_days))
         days, sightings, problems = compute_daily_votes(settings, progress=progress)
-        result = RefreshResult(days_processed=days, sightings=sightings, problems=problems)
+        result = RefreshResult(days_processed=days, sightings=sightings,
+                               problems=warnings + problems, notes=notes)
         window = select_window(settings, until=until, epoch_days=epoch_days)
         if progress:
             progress("topology", 0, 1)

@@ -142,6 +142,8 @@ def refresh(
             publish=not no_publish,
             progress=update,  # type: ignore[arg-type]
         )
+    for note in result.notes:
+        console.print(f"note: {note}", highlight=False)
     for problem in result.problems:
         console.print(f"[yellow]warning:[/] {problem}", highlight=False)
     summary = pipeline.summary(result)

@@ -214,36 +214,49 @@ def tune(
                   f"{settings.linkage.angle_deg:g}. Where corridors carry the walking, that "
                   "is the angle of the main walls: set linkage.angle_deg to it to lay the "
                   "cells along them.", highlight=False)
-    walls = _walls_angle(table, settings, grid, lt_v)
+    walls = _walls_angle(table, settings, grid, lt_v, heading)
     if walls is not None:
-        angle, there, along = walls
+        angle, there, along, at_heading = walls
         console.print(f"the walls (straight edges of the walked floor) run at about {angle:g}° "
                       f"(± 5°) to the positioning frame: {there:.0f} m of straight wall seen "
                       f"there, {along:.0f} m along the cells' axes", highlight=False)
+        if grid.angle_deg == 0.0:
+            from treadmap.alignment import choose_angle
+
+            auto = choose_angle(heading, share, at_heading, along)
+            console.print("linkage.auto_angle would " + (
+                f"lay the cells at {auto:g}°" if auto else "keep the frame's axes")
+                + f" ({at_heading:.0f} m of straight wall at the walking heading, "
+                f"{along:.0f} m along the axes)", highlight=False)
 
 
-def _walls_angle(table: Any, settings: Settings, grid: Grid,
-                 lt: float) -> tuple[float, float, float] | None:
+def _walls_angle(table: Any, settings: Settings, grid: Grid, lt: float,
+                 heading: float) -> tuple[float, float, float, float] | None:
     """The walls' angle to the positioning frame (:func:`treadmap.topology.walked.wall_angle`
-    on the sightings' Linkage Diagram at the configured LL), or None without linked space."""
+    on the sightings' Linkage Diagram at the configured LL), the straight wall seen there and
+    along the cells' axes, and the straight wall at the walking *heading* (positioning frame;
+    :func:`treadmap.topology.walked.walls_along`), or None without linked space."""
     from treadmap.errors import TopologyError
     from treadmap.linkage import votes_of_table
 
     try:
         from treadmap.topology.movement import movement_space
-        from treadmap.topology.walked import wall_angle
+        from treadmap.topology.walked import walked_floor, wall_angle, walls_along
 
         ld = votes_of_table(table, grid=grid, lt=lt, ll=settings.linkage.ll,
                             keep=settings.linkage.keep)
         if not ld.linked.any():
             return None
-        angle, there, along = wall_angle(movement_space(ld))
+        space = movement_space(ld)
+        floor = walked_floor(space)
+        angle, there, along = wall_angle(space, floor=floor)
+        at_heading = walls_along(space, heading - grid.angle_deg, floor=floor)
     except (ImportError, TopologyError):
         return None
     if there <= 0.0:  # no straight edge anywhere: nothing to say
         return None
     turned = (angle + grid.angle_deg + 45.0) % 90.0 - 45.0
-    return round(turned, 1) + 0.0, there, along
+    return round(turned, 1) + 0.0, there, along, at_heading
 
 
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:

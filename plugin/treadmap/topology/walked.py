@@ -646,6 +646,33 @@ def wall_angle(space: Space, *, floor: Space | None = None) -> tuple[float, floa
     return angle, seen[mid % 90], seen[0]
 
 
+def walls_along(space: Space, angle_deg: float, *, floor: Space | None = None) -> float:
+    """Metres of straight wall (:func:`_straight_edges_m`) the walked floor of *space* shows
+    running at *angle_deg* (degrees, anticlockwise) to the raster's axes, or along them.
+
+    Where people walk mostly at one heading, this tells whether walls run that way: along a
+    corridor they do, on a diagonal path across a hall they do not
+    (:func:`treadmap.alignment.choose_angle`).
+
+    Examples
+    --------
+    The 36° band of :func:`wall_angle`: its two long edges, seen at 36° and not along the
+    axes.
+
+    >>> jj, ii = np.mgrid[0:160, 0:160].astype(float) - 80
+    >>> t = np.radians(36.0)
+    >>> along, across = ii * np.cos(t) + jj * np.sin(t), jj * np.cos(t) - ii * np.sin(t)
+    >>> space = Space(free=(np.abs(along) <= 60) & (np.abs(across) < 5), res=0.15)
+    >>> walls_along(space, 36.0) > 2 * 15.0 > walls_along(space, 0.0)
+    True
+    """
+    w0 = (walked_floor(space) if floor is None else floor).free
+    # a view turned by +d shows walls at -d along its axes (wall_angle)
+    d = float((-angle_deg) % 90.0)
+    view = w0 if d == 0.0 else _turned_view(w0, space.free, d, space.res).walked
+    return _straight_edges_m(view, space.res)
+
+
 def wall_confirmed(doors: Sequence[CriticalPoint], crossings: Sequence[CriticalPoint],
                    res: float, *, space: Space | None = None) -> list[CriticalPoint]:
     """*doors* with ``walled`` set on those within ``SAME_DOOR_M`` of a wall crossing
