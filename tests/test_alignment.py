@@ -61,6 +61,17 @@ def test_corridors_at_30_degrees_are_found_and_pinned_once(tmp_path: Path) -> No
     # pinned: read by every later command, not estimated again
     assert load_settings(None, env={}, state=s.state).linkage.angle_deg == found.angle_deg
     assert alignment.align(load_settings(None, env={}, state=s.state), ["2026-02-02"])[1] == []
+    # and shown by treadmap status
+    from typer.testing import CliRunner
+
+    from treadmap.cli import app
+
+    res = CliRunner().invoke(app, ["--state", str(s.state), "status"], catch_exceptions=False)
+    said = " ".join(res.output.split())
+    assert res.exit_code == 0 and f"cells: at {found.angle_deg:g}° to the positioning" in said
+    assert "judged by linkage.auto_angle on days 2026-02-02..2026-02-02" in said, said
+    res = CliRunner().invoke(app, ["--state", str(s.state), "status", "--json"])
+    assert json.loads(res.output)["gridAngleDeg"] == found.angle_deg
 
 
 def test_straight_corridors_and_too_little_walking_keep_the_axes(tmp_path: Path) -> None:

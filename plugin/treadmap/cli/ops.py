@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 import logging
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
+
+if TYPE_CHECKING:
+    from treadmap.config import Settings
 
 console = Console()
 
@@ -85,8 +88,10 @@ def status(
             epochs = state.epochs(con)
     current = epochs[-1] if epochs else None
     nxt = schedule.next_fire(settings)
+    cells = _cells_line(settings)
     if as_json:
         typer.echo(json.dumps({
+            "gridAngleDeg": settings.linkage.angle_deg,
             "runs": [r.to_json() for r in runs],
             "epoch": None if current is None else {
                 "epoch": current.epoch, "validFrom": current.valid_from,
@@ -126,6 +131,26 @@ def status(
                                       else f"held by {schedule.describe_holder(holder)}"),
                   highlight=False)
     console.print(f"next scheduled refresh: {nxt}", highlight=False)
+    console.print(cells, highlight=False)
+
+
+def _cells_line(settings: Settings) -> str:
+    """Where the cells lie: the configured angle, the one a refresh pinned, or the axes."""
+    from treadmap.alignment import GRID_FILE, MIN_WALKED_M, read_pinned
+
+    lk = settings.linkage
+    pinned = read_pinned(settings.state) if lk.auto_angle else None
+    where = (f"at {lk.angle_deg:g}° to the positioning frame" if lk.angle_deg
+             else "on the positioning frame's axes")
+    if pinned is not None and pinned.angle_deg == lk.angle_deg:
+        return (f"cells: {where}, judged by linkage.auto_angle on days {pinned.days[0]}.."
+                f"{pinned.days[1]} ({GRID_FILE})")
+    if lk.angle_deg:
+        return f"cells: {where} (linkage.angle_deg)"
+    if lk.auto_angle:
+        return (f"cells: {where} until linkage.auto_angle judges them, at the first refresh "
+                f"with {MIN_WALKED_M / 1000:g} km of walking")
+    return f"cells: {where}"
 
 
 def register(app: typer.Typer) -> None:
