@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from treadmap.errors import ConfigError, TopologyError
+from treadmap.errors import ConfigError, InputError, TopologyError
 
 if TYPE_CHECKING:
     from treadmap.config import Settings
@@ -163,21 +163,32 @@ def estimate(settings: Settings, days: list[str]) -> Alignment | None:
 
     The headings come from every day's raw sightings (``jobs/linkage_headings.sql``); the
     walls, only when the heading qualifies, from those days' Linkage Diagram on the frame's
-    axes. Days whose raw sightings retention has removed are left out.
+    axes. Days whose raw sightings retention has removed, and damaged day files (which the
+    votes report), are left out.
     """
     import pyarrow.parquet as pq
 
     from treadmap import ingest
     from treadmap.linkage import heading_histogram, heading_of
+    from treadmap.pipeline import damaged_file_error
 
     lk = settings.linkage
-    files = [f for f in (ingest.day_file(settings.state, d) for d in days) if f.is_file()]
+    hist = np.zeros((3, 90))
+    files: list[Path] = []
+    for f in (ingest.day_file(settings.state, d) for d in days):
+        if not f.is_file():
+            continue
+        try:
+            hist += heading_histogram(pq.read_table(f, columns=["person", "t", "x", "y"]),
+                                      lt=lk.lt)
+        except Exception as exc:
+            # a damaged day is left out here; the votes report it (compute_daily_votes)
+            if isinstance(exc, OSError | InputError) or damaged_file_error(exc):
+                continue
+            raise
+        files.append(f)
     if not files:
         return None
-    hist = np.zeros((3, 90))
-    for f in files:
-        hist += heading_histogram(pq.read_table(f, columns=["person", "t", "x", "y"]),
-                                  lt=lk.lt)
     walking, share, walked = heading_of(hist)
     if walked < MIN_WALKED_M:
         return None

@@ -128,11 +128,17 @@ def _votes_of_day(
         noise = linkage.day_noise(source)
     except (InputError, ArchiveError, OSError) as exc:
         return f"{source}: skipped: {exc}"
-    except Exception as exc:  # a damaged Parquet file surfaces as a library error
-        if type(exc).__module__.split(".")[0] in ("pyarrow", "duckdb", "_duckdb"):
+    except Exception as exc:
+        if damaged_file_error(exc):
             return f"{source}: unreadable day file, skipped: {exc}"
         raise
     return edges, cells, fp, noise
+
+
+def damaged_file_error(exc: BaseException) -> bool:
+    """Whether *exc* is how a damaged Parquet file surfaces: a library error (pyarrow,
+    DuckDB), not a bug of ours."""
+    return type(exc).__module__.split(".")[0] in ("pyarrow", "duckdb", "_duckdb")
 
 
 def compute_daily_votes(
