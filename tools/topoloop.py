@@ -18,7 +18,8 @@ of record.
 Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
-        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]] [--json rows.json]
+        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]]
+        [--shift S] [--phases N] [--json rows.json]
 
 ``--turn DEG`` asks whether the method depends on how the building lies in the positioning
 system's frame: the week's sightings are turned by *DEG* degrees (anticlockwise, and shifted
@@ -26,6 +27,11 @@ by ``TURN_SHIFT_M`` to keep them positive) before the votes, and the topology's 
 turned back before it is scored against the plan's ground truth. The refresh lays the cells
 along the walls where it can tell their angle (``linkage.auto_angle``); ``--axes`` keeps them
 on the frame's axes, so that the walls run at *DEG* to the cells.
+
+Where the cell boundaries fall moves single plans' figures by up to 0.1 and the means by
+about 0.02 (README): ``--phases 4`` runs the week at four cell phases (the origin moved by 0,
+0.075, 0.15 and 0.225 m along both axes) and prints their means and the mean of those, the
+figure to judge a change on.
 
 Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
 weeks. To try a variant of the package without touching this checkout, put its ``plugin``
@@ -60,7 +66,7 @@ BIN_LABELS = ("<= 0.5 m", "0.5-1 m", "1-1.5 m", "> 1.5 m")
 
 #: Routine / SensorModel overrides of the weeks scored (``--routine`` / ``--sensor``, as
 #: ``make eval`` takes them); set by :func:`main` before the workers fork.
-OVERRIDES: dict[str, Any] = {"routine": {}, "sensor": {}, "auto_angle": True, "shift": 0.0}
+OVERRIDES: dict[str, Any] = {"routine": {}, "sensor": {}, "auto_angle": True}
 
 
 def sightings_of(plan: str, seed: int) -> Path:
@@ -80,6 +86,9 @@ def sightings_of(plan: str, seed: int) -> Path:
                          f" run `make eval` (or tools/evalchain.py --seed {seed}) first")
     return found[-1]
 
+
+#: The cell size of the weeks' diagrams (``linkage.cell``), for ``--phases``.
+CELL_M = 0.3
 
 #: The shift after turning (metres, both axes): every dev plan lies within 70 m of the origin,
 #: and 300 cells of 0.3 m keep the cell grid where it was (a quarter turn is then exact).
@@ -145,17 +154,17 @@ def _vote_code() -> str:
 
 
 def diagram_of(plan: str, seed: int, turn: float = 0.0,
-               grid_angle: float = 0.0) -> tuple[Any, Any]:
+               grid_angle: float = 0.0, shift: float = 0.0) -> tuple[Any, Any]:
     """(LinkageDiagram, TopologySettings) of the plan's week (turned by *turn* degrees,
-    :func:`turned_sightings`; cells at *grid_angle*, ``linkage.angle_deg``), cached under
-    eval-cache/ld."""
+    :func:`turned_sightings`; cells at *grid_angle*, ``linkage.angle_deg``; their origin moved
+    by *shift* metres along x and y), cached under eval-cache/ld."""
     sight = sightings_of(plan, seed)
     if turn:
         sight = turned_sightings(sight, turn)
     parts = [ec._file_sha(sight), _vote_code()] + (
         [f"angle={grid_angle:g}", f"origin={TURN_SHIFT_M:g}"] if grid_angle else []) + (
         [] if OVERRIDES["auto_angle"] else ["axes"]) + (
-        [f"shift={OVERRIDES['shift']!r}"] if OVERRIDES["shift"] else [])
+        [f"shift={shift!r}"] if shift else [])
     key = ec._sha(*parts)[:16]
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
@@ -172,10 +181,10 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0,
         if grid_angle:
             env["TREADMAP_LINKAGE_ORIGIN_X"] = env["TREADMAP_LINKAGE_ORIGIN_Y"] = \
                 f"{TURN_SHIFT_M!r}"
-        if OVERRIDES["shift"]:  # the cells moved by a fraction of a cell along both axes
+        if shift:  # the cells moved by a fraction of a cell along both axes
             for axis in ("X", "Y"):
                 base = float(env.get(f"TREADMAP_LINKAGE_ORIGIN_{axis}", "0"))
-                env[f"TREADMAP_LINKAGE_ORIGIN_{axis}"] = f"{base + OVERRIDES['shift']!r}"
+                env[f"TREADMAP_LINKAGE_ORIGIN_{axis}"] = f"{base + shift!r}"
         for args in (["ingest", str(sight)], ["refresh", "--no-publish"]):
             subprocess.run([*ec.TREADMAP, "--state", state, *args], check=True,
                            capture_output=True, env=env)
@@ -228,14 +237,14 @@ def losses(truth: Any, prediction: Any, graded: Any) -> dict[str, float]:
     return out
 
 
-def run_plan(args: tuple[str, int, float, float]) -> dict[str, Any]:
+def run_plan(args: tuple[str, int, float, float, float]) -> dict[str, Any]:
     """Topology, export round trip and scores of one plan (a worker process)."""
-    plan, seed, turn, grid_angle = args
+    plan, seed, turn, grid_angle, shift = args
     from treadmap.evaluate import read_sightings_xy, score
     from treadmap.export import prediction_from_geojson, to_geojson
     from treadmap.topology import build_topology
 
-    ld, settings = diagram_of(plan, seed, turn, grid_angle)
+    ld, settings = diagram_of(plan, seed, turn, grid_angle, shift)
     topo = build_topology(ld, settings=settings)
     doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
     if turn:
@@ -282,16 +291,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shift", type=float, default=0.0,
                     help="move the cells' origin by this many metres along x and y (how much "
                          "the figures depend on where the cell boundaries fall)")
+    ap.add_argument("--phases", type=int, default=1,
+                    help="run at this many cell phases (shifts k * cell / N, k = 0 .. N-1, "
+                         "added to --shift) and print each one's means and their mean")
     a = ap.parse_args(argv)
     from treadmap.simulate import Routine, SensorModel
 
     OVERRIDES["routine"] = ec.parse_overrides(a.routine, Routine)
     OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
     OVERRIDES["auto_angle"] = not a.axes
-    OVERRIDES["shift"] = a.shift
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
+    if a.phases < 1:
+        raise SystemExit("--phases must be at least 1")
+    shifts = [round(a.shift + k * CELL_M / a.phases, 6) for k in range(a.phases)]
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
-        rows = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle) for p in plans]))
+        by_phase = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle, sh)
+                                          for sh in shifts for p in plans]))
+    if a.phases > 1:
+        means = []
+        for k, sh in enumerate(shifts):
+            part = by_phase[k * len(plans):(k + 1) * len(plans)]
+            means.append([float(np.mean([r[key] for r in part])) for key, _ in KEYS])
+            print(f"{'mean, shift ' + f'{sh:g} m':20s} "
+                  + " ".join(f"{v:7.3f}" for v in means[-1]))
+        print(f"{'mean of phases':20s} "
+              + " ".join(f"{v:7.3f}" for v in np.mean(means, axis=0)))
+        if a.json:
+            a.json.write_text(json.dumps({f"{sh:g}": by_phase[k * len(plans):(k + 1) * len(plans)]
+                                          for k, sh in enumerate(shifts)}, indent=1))
+        return 0
+    rows = by_phase
     print(f"{'plan':18s} " + " ".join(f"{h:>7s}" for _, h in KEYS)
           + "   regions doorways objects   IoU lost: split / merged / both")
     for r in rows:
