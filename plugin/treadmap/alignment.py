@@ -245,13 +245,20 @@ def _auto(settings: Settings) -> bool:
     return bool(lk.auto_angle) and lk.angle_deg == 0.0
 
 
+def _with_angle(settings: Settings, pinned: Alignment) -> Settings:
+    """*settings* carrying the *pinned* angle (in place; returned for chaining)."""
+    if pinned.angle_deg:
+        settings.linkage = dataclasses.replace(settings.linkage, angle_deg=pinned.angle_deg)
+    return settings
+
+
 def apply_pinned(settings: Settings) -> Settings:
     """*settings* with ``linkage.angle_deg`` set to the pinned angle, where ``auto_angle`` is
     on, no angle is configured and one is pinned (in place; returned for chaining)."""
     if _auto(settings):
         pinned = read_pinned(settings.state)
-        if pinned is not None and pinned.angle_deg:
-            settings.linkage = dataclasses.replace(settings.linkage, angle_deg=pinned.angle_deg)
+        if pinned is not None:
+            _with_angle(settings, pinned)
     return settings
 
 
@@ -269,7 +276,7 @@ def align(settings: Settings, days: list[str]) -> tuple[Settings, list[str], lis
         return settings, [], []
     pinned = read_pinned(settings.state)
     if pinned is not None:
-        return apply_pinned(settings), [], []
+        return _with_angle(settings, pinned), [], []
     found = estimate(settings, days)
     if found is None:
         return settings, [], []
@@ -285,4 +292,4 @@ def align(settings: Settings, days: list[str]) -> tuple[Settings, list[str], lis
                               "raw sightings left to vote again; set linkage.angle_deg to "
                               "change the grid")]
     pin(settings.state, found)
-    return apply_pinned(settings), [found.describe()], []
+    return _with_angle(settings, found), [found.describe()], []

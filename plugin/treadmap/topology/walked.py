@@ -621,13 +621,11 @@ def wall_angle(space: Space, *, floor: Space | None = None) -> tuple[float, floa
     >>> abs(angle - 36.0) <= 2.0, there > 2 * 15.0 > axes
     (True, True)
     """
-    res = space.res
-    w0 = (walked_floor(space) if floor is None else floor).free
+    walked = walked_floor(space) if floor is None else floor
 
     def walls(deg: int) -> float:
-        d = deg % 90
-        view = w0 if d == 0 else _turned_view(w0, space.free, float(d), res).walked
-        return _straight_edges_m(view, res)
+        # the view turned by deg, which shows the walls at -deg along its axes
+        return walls_along(space, float(-deg), floor=walked)
 
     step = int(OBLIQUE_STEP_DEG)
     seen = {d: walls(d) for d in range(0, 90, step)}
