@@ -511,6 +511,28 @@ def test_epoch_sums_days_and_estimates_persons(tmp_path: Path) -> None:
         linkage.epoch_diagram([tmp_path / "missing.parquet"], [], grid=Grid(0.3), keep=0.6)
 
 
+def test_window_of_days_mixes_raw_days_and_stored_votes(tmp_path: Path) -> None:
+    # day 1 still has its raw sightings, day 2 only its stored votes (retired): the window's
+    # diagram is the one summed from both days' stored votes, and each day advances once
+    a, b = "alice", "bob"
+    d1 = _day(tmp_path, "d1", _walk(a, 0, 0.05, 3.05))
+    d2 = _day(tmp_path, "d2", _walk(a, 0, 0.05, 3.05) + _walk(b, 0, 0.05, 1.55))
+    ticks: list[int] = []
+    got = linkage.window_of_days([tmp_path / "d1.parquet", d2], grid=Grid(0.3), lt=5, ll=0.4,
+                                 keep=0.6, advance=lambda: ticks.append(1))
+    want = linkage.epoch_diagram([d1[0], d2[0]], [d1[1], d2[1]], grid=Grid(0.3), keep=0.6)
+    for name in ("ix", "iy", "dir", "votes", "persons", "linked", "sightings"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    assert ticks == [1, 1]
+    # a damaged raw day is an error naming the file; nothing is written beside the inputs
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"not parquet")
+    before = sorted(tmp_path.iterdir())
+    with pytest.raises(InputError, match="bad.parquet"):
+        linkage.window_of_days([bad], grid=Grid(0.3), lt=5, ll=0.4, keep=0.6)
+    assert sorted(tmp_path.iterdir()) == before
+
+
 def test_linear_count_matches_sql_and_is_sane() -> None:
     assert float(linkage.linear_count(0)[0]) == 0.0
     one_bit = float(linkage.linear_count(1)[0])

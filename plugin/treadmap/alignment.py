@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -127,26 +126,14 @@ def _walls_of_window(settings: Settings, day_files: list[Path],
                      walking_deg: float) -> tuple[float, float]:
     """Straight wall at *walking_deg* and along the axes in the walked floor of the window's
     Linkage Diagram with the cells on the frame's axes (votes made here, not stored)."""
-    import pyarrow.parquet as pq
-
-    from treadmap.linkage import day_votes, epoch_diagram
+    from treadmap.linkage import window_of_days
     from treadmap.model import Grid
     from treadmap.topology.movement import movement_space
     from treadmap.topology.walked import walked_floor, walls_along
 
     lk = settings.linkage
-    grid = Grid(lk.cell, lk.origin_x, lk.origin_y, 0.0)
-    with tempfile.TemporaryDirectory(prefix="treadmap-align-") as tmpname:
-        tmp = Path(tmpname)
-        edge_files, cell_files = [], []
-        for k, src in enumerate(day_files):
-            edges, cells = day_votes(src, grid=grid, lt=lk.lt, ll=lk.ll)
-            edge_files.append(tmp / f"{k}-edges.parquet")
-            cell_files.append(tmp / f"{k}-cells.parquet")
-            pq.write_table(edges, edge_files[-1])
-            pq.write_table(cells, cell_files[-1])
-        ld = epoch_diagram(edge_files, cell_files, grid=grid, keep=lk.keep,
-                           min_persons=settings.privacy.min_persons)
+    ld = window_of_days(day_files, grid=Grid(lk.cell, lk.origin_x, lk.origin_y, 0.0), lt=lk.lt,
+                        ll=lk.ll, keep=lk.keep, min_persons=settings.privacy.min_persons)
     if not ld.linked.any():
         return 0.0, 0.0
     try:

@@ -1254,6 +1254,40 @@ def epoch_diagram(edge_files: list[Path], cell_files: list[Path], *, grid: Grid,
     return diagram_of_tables(e, c, grid=grid, keep=keep, min_persons=min_persons)
 
 
+def window_of_days(sources: Sequence[Path | tuple[Path, Path]], *, grid: Grid, lt: float,
+                   ll: float, keep: float, min_persons: int = 1,
+                   advance: Callable[[], None] | None = None) -> LinkageDiagram:
+    """The thresholded diagram of a window of days, votes cast now where raw sightings remain.
+
+    Each source is an archive day file, voted here with *grid*, *lt* and *ll*
+    (:func:`day_votes`; the tables go to a scratch directory removed on return), or the
+    ``(edges, cells)`` vote tables a day left when its raw sightings were retired. They are
+    summed and thresholded as :func:`epoch_diagram` does. *advance* is called once per source
+    (a progress bar).
+    """
+    import tempfile
+
+    import pyarrow.parquet as pq
+
+    edge_files: list[Path] = []
+    cell_files: list[Path] = []
+    with tempfile.TemporaryDirectory(prefix="treadmap-window-") as tmpname:
+        for k, src in enumerate(sources):
+            if isinstance(src, tuple):
+                edge_files.append(Path(src[0]))
+                cell_files.append(Path(src[1]))
+            else:
+                edges, cells = day_votes(src, grid=grid, lt=lt, ll=ll)
+                edge_files.append(Path(tmpname) / f"{k}-edges.parquet")
+                cell_files.append(Path(tmpname) / f"{k}-cells.parquet")
+                pq.write_table(edges, edge_files[-1])
+                pq.write_table(cells, cell_files[-1])
+            if advance is not None:
+                advance()
+        return epoch_diagram(edge_files, cell_files, grid=grid, keep=keep,
+                             min_persons=min_persons)
+
+
 def sweep_max_vote(table: pa.Table, lls: Iterable[float], *, grid: Grid, lt: float,
                    max_speed: float | None = None,
                    on_step: Callable[[float, int], None] | None = None) -> list[tuple[float, int]]:

@@ -262,12 +262,8 @@ def _walls_angle(table: Any, settings: Settings, grid: Grid, lt: float,
 def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:
     """The current epoch of the archive: daily votes of each day in the window, summed, with
     the days' positioning noise (as ``refresh`` gives its topology)."""
-    import tempfile
-
-    import pyarrow.parquet as pq
-
     from treadmap import ingest, pipeline
-    from treadmap.linkage import NoiseEstimate, day_noise, day_votes, epoch_diagram, epoch_noise
+    from treadmap.linkage import NoiseEstimate, day_noise, epoch_noise, window_of_days
 
     lk = settings.linkage
     days = sorted(set(ingest.archived_days(settings.state)) | set(pipeline.vote_days(settings)))
@@ -275,32 +271,25 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
     if not window:
         raise InputError(f"no archived sightings under {settings.state}; run `treadmap ingest` "
                          "first, or pass --input FILE")
-    edge_files: list[Path] = []
-    cell_files: list[Path] = []
+    sources: list[Path | tuple[Path, Path]] = []
     day_files: list[Path] = []
     noises: list[NoiseEstimate | None] = []
-    with tempfile.TemporaryDirectory(prefix="treadmap-render-") as tmpname, _progress() as bar:
-        tmp = Path(tmpname)
-        task = bar.add_task("daily votes", total=len(window))
-        for day in window:
-            vdir = pipeline.votes_dir(settings.state, day)
-            src = ingest.day_file(settings.state, day)
-            if src.is_file():  # recomputed with the current settings (fast, always consistent)
-                day_files.append(src)
-                e, c = day_votes(src, grid=lk.grid, lt=lk.lt, ll=lk.ll)
-                pq.write_table(e, tmp / f"{day}-edges.parquet")
-                pq.write_table(c, tmp / f"{day}-cells.parquet")
-                edge_files.append(tmp / f"{day}-edges.parquet")
-                cell_files.append(tmp / f"{day}-cells.parquet")
-                noises.append(day_noise(src))
-            elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
-                edge_files.append(vdir / "edges.parquet")
-                cell_files.append(vdir / "cells.parquet")
-                noises.append(pipeline.day_meta_noise(settings, day))
-            bar.advance(task)
-        ld = epoch_diagram(edge_files, cell_files, grid=lk.grid, keep=lk.keep,
-                           min_persons=settings.privacy.min_persons)
-        ld.noise_m = epoch_noise([n for n in noises if n is not None])
+    for day in window:
+        vdir = pipeline.votes_dir(settings.state, day)
+        src = ingest.day_file(settings.state, day)
+        if src.is_file():  # voted again with the current settings (fast, always consistent)
+            sources.append(src)
+            day_files.append(src)
+            noises.append(day_noise(src))
+        elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
+            sources.append((vdir / "edges.parquet", vdir / "cells.parquet"))
+            noises.append(pipeline.day_meta_noise(settings, day))
+    with _progress() as bar:
+        task = bar.add_task("daily votes", total=len(sources))
+        ld = window_of_days(sources, grid=lk.grid, lt=lk.lt, ll=lk.ll, keep=lk.keep,
+                            min_persons=settings.privacy.min_persons,
+                            advance=lambda: bar.advance(task))
+    ld.noise_m = epoch_noise([n for n in noises if n is not None])
     return ld, day_files, f"{window[0]}..{window[-1]}"
 
 
