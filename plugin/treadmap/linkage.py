@@ -1259,11 +1259,28 @@ def window_of_days(sources: Sequence[Path | tuple[Path, Path]], *, grid: Grid, l
                    advance: Callable[[], None] | None = None) -> LinkageDiagram:
     """The thresholded diagram of a window of days, votes cast now where raw sightings remain.
 
-    Each source is an archive day file, voted here with *grid*, *lt* and *ll*
-    (:func:`day_votes`; the tables go to a scratch directory removed on return), or the
-    ``(edges, cells)`` vote tables a day left when its raw sightings were retired. They are
-    summed and thresholded as :func:`epoch_diagram` does. *advance* is called once per source
-    (a progress bar).
+    Parameters
+    ----------
+    sources : sequence of Path or (Path, Path)
+        Per day, an archive day file, voted here with *grid*, *lt* and *ll* (:func:`day_votes`;
+        its tables go to a scratch directory removed on return), or the ``(edges, cells)``
+        vote tables a day left when retention removed its raw sightings.
+    grid : Grid
+    lt, ll : float
+        Linkage Time (s) and Linkage Length (m), paper §4.
+    keep, min_persons
+        As for :func:`epoch_diagram`, which sums and thresholds the days (paper Fig. 8).
+    advance : callable, optional
+        Called once per source, after it is voted or taken (a progress bar).
+
+    Returns
+    -------
+    LinkageDiagram
+
+    Raises
+    ------
+    InputError
+        A day file or vote table is missing or damaged (named).
     """
     import tempfile
 
