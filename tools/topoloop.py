@@ -87,9 +87,6 @@ def sightings_of(plan: str, seed: int) -> Path:
     return found[-1]
 
 
-#: The cell size of the weeks' diagrams (``linkage.cell``), for ``--phases``.
-CELL_M = 0.3
-
 #: The shift after turning (metres, both axes): every dev plan lies within 70 m of the origin,
 #: and 300 cells of 0.3 m keep the cell grid where it was (a quarter turn is then exact).
 TURN_SHIFT_M = 90.0
@@ -295,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="run at this many cell phases (shifts k * cell / N, k = 0 .. N-1, "
                          "added to --shift) and print each one's means and their mean")
     a = ap.parse_args(argv)
+    from treadmap.config import LinkageSettings
     from treadmap.simulate import Routine, SensorModel
 
     OVERRIDES["routine"] = ec.parse_overrides(a.routine, Routine)
@@ -303,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
     if a.phases < 1:
         raise SystemExit("--phases must be at least 1")
-    shifts = [round(a.shift + k * CELL_M / a.phases, 6) for k in range(a.phases)]
+    cell = LinkageSettings().cell  # the weeks' diagrams use the default cells
+    shifts = [round(a.shift + k * cell / a.phases, 6) for k in range(a.phases)]
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
         by_phase = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle, sh)
                                           for sh in shifts for p in plans]))

@@ -168,9 +168,10 @@ def estimate(settings: Settings, days: list[str]) -> Alignment | None:
         try:
             hist += heading_histogram(pq.read_table(f, columns=["person", "t", "x", "y"]),
                                       lt=lk.lt)
+        except (OSError, InputError):  # left out here; the votes report it
+            continue
         except Exception as exc:
-            # a damaged day is left out here; the votes report it (compute_daily_votes)
-            if isinstance(exc, OSError | InputError) or damaged_file_error(exc):
+            if damaged_file_error(exc):  # a damaged Parquet file, as compute_daily_votes says
                 continue
             raise
         files.append(f)
