@@ -738,7 +738,7 @@ def _rooms_with_a_looped_door() -> Space:
 
 
 def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows() -> None:
-    from treadmap.topology.movement import bridge_doors, pair_doors
+    from treadmap.topology.movement import bridge_doors, triple_doors
     from treadmap.topology.pipeline import analyse
 
     space = _rooms_with_a_looped_door()
@@ -747,7 +747,7 @@ def test_rooms_joined_by_a_looped_door_are_split_where_the_walked_floor_narrows(
     # the lane structure shows no door here (the case the walked floor is for)
     assert [c.p for c in bridge_doors(g, skel, space, max_width=1.5)
             if 36 <= c.p[1] <= 48] == []
-    assert [c.p for c in pair_doors(g, skel, space, max_width=1.5)
+    assert [c.p for c in triple_doors(g, skel, space, max_width=1.5)
             if 36 <= c.p[1] <= 48] == []
     topo = analyse(space, mode="movement").topology
     assert len(topo.regions) == 2, [(r.id, r.area_m2) for r in topo.regions]
@@ -775,6 +775,40 @@ def test_a_walked_narrowing_narrower_than_the_noise_spreads_a_lane_is_no_door() 
     # floor is the error's ragged edge, not a door people walked through
     noisy = analyse(replace(space, noise=0.16), mode="movement").topology
     assert len(noisy.regions) == 1 and noisy.doorways == []
+
+
+def _room_with_three_doors(*, seat: bool) -> Space:
+    """A corridor lane (19.5 m) with desks across it, and a room walked as a ring of lanes
+    round its table (10.8 m × 2.7 m) entered through three doors 5.4 m apart: no bridge nor
+    2-edge cut cuts the room off, three lanes do. *seat*: someone sits at the room's far side."""
+    free = np.zeros((60, 140), dtype=bool)
+    free[15:17, 5:135] = True
+    for c in (10, 30, 50, 90, 110, 125):
+        free[1:15, c:c + 2] = True
+    for c in (30, 66, 102):
+        free[17:26, c:c + 2] = True
+    free[26:28, 30:104] = free[44:46, 30:104] = True
+    free[26:46, 30:32] = free[26:46, 102:104] = True
+    dwell = free.astype(np.float64)
+    if seat:
+        dwell[45, 60] = 1e4
+    return Space(free=free, res=0.15, dwell=dwell)
+
+
+def test_a_room_with_three_doors_someone_sits_in_is_cut_off_by_its_three_lanes() -> None:
+    from treadmap.topology.movement import triple_doors
+
+    space = _room_with_three_doors(seat=True)
+    skel = skeleton_of(space)
+    g = skeleton_graph(skel, space.res)
+    doors = triple_doors(g, skel, space, max_width=1.5)
+    # one doorway on each lane between the corridor (rows 15-16) and the room (from row 26)
+    assert [c.p[1] for c in doors] == [30, 66, 102], [c.p for c in doors]
+    assert all(17 <= c.p[0] <= 25 for c in doors), [c.p for c in doors]
+    # the same lanes with nobody sitting there: a loop of lanes, as a corridor's can be
+    empty = _room_with_three_doors(seat=False)
+    skel = skeleton_of(empty)
+    assert triple_doors(skeleton_graph(skel, empty.res), skel, empty, max_width=1.5) == []
 
 
 def _room_entered_by_two_lanes() -> Space:

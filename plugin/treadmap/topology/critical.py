@@ -22,12 +22,15 @@ from treadmap.topology.space import BoolArray
 #: What proposed a critical line (``CriticalPoint.source``, a doorway's ``found_by``):
 #: ``clearance`` a clearance minimum of the skeleton (the paper's critical point, §5); map mode
 #: ``wall`` a line joining two wall ends and ``mouth`` the mouth of a side space; movement mode
-#: ``bridge`` a lane whose removal cuts off a room, ``pair`` one of two lanes that do
-#: (a 2-edge cut), ``walked`` a passage of walked floor that does, ``wall`` a lane leaving a
-#: corridor through the straight edge of its walked floor, ``gap`` trusted links across a dead
-#: spot between two pieces of seen space, ``split`` a doorway of the walked floor's map-mode
-#: segmentation; ``operator`` a doorway an operator's split decision drew.
-SOURCES = ("clearance", "wall", "mouth", "bridge", "pair", "walked", "gap", "split", "operator")
+#: ``bridge`` a lane whose removal cuts off a room, ``triple`` one of three lanes that cut off
+#: a room someone sits in (a 3-edge cut), ``pair`` one of two lanes that do (a 2-edge cut; no
+#: longer proposed, kept for exports written before), ``walked`` a passage of walked floor
+#: that does, ``wall`` a lane leaving a corridor through the straight edge of its walked
+#: floor, ``gap`` trusted links across a dead spot between two pieces of seen space, ``split``
+#: a doorway of the walked floor's map-mode segmentation; ``operator`` a doorway an
+#: operator's split decision drew.
+SOURCES = ("clearance", "wall", "mouth", "bridge", "pair", "walked", "gap", "split", "operator",
+           "triple")
 
 
 @dataclass(slots=True)

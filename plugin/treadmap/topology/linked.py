@@ -32,9 +32,10 @@ within ``local_m``) bridging gaps up to ``bridge_cells`` wide may join specks to
 to one piece of walked floor, never two pieces (a wall, or a doorway in a dead spot, lies
 between those: :func:`treadmap.topology.movement.gap_doors` decides), nor two places of one
 piece further apart along it than ``SHORTCUT_M``: such a chain closes a loop of rooms through
-a doorway in a dead spot, where the doorways of the loop are to be found
-(:func:`treadmap.topology.movement.pair_doors`), while a lane of one room — walked through it,
-or beside a lane of the walked floor — meets the floor at places a few metres apart.
+a doorway in a dead spot, where the doorways of the loop are to be found (by the lanes'
+cuts, :func:`treadmap.topology.movement.triple_doors`, and the walked floor's), while a lane
+of one room — walked through it, or beside a lane of the walked floor — meets the floor at
+places a few metres apart.
 """
 
 from __future__ import annotations

@@ -51,8 +51,10 @@ found further in) that holds a seat and spans at least ``SEAT_MIN_M`` is a room 
 small; its doorway is marked ``seated``. :func:`treadmap.topology.walked.walked_doors` asks
 this of the walked floor, where the lanes through one door are closed into one passage.
 
-A room with two doors hangs off the rest by two paths: a 2-edge cut (:func:`pair_doors`; the
-two openings must lie at least ``min_extent`` apart, which the two sides of a table do not).
+A room with several doors hangs off the rest by several paths. Two lanes (a 2-edge cut) cut
+off more stretches of corridor and loops of lanes inside one room than rooms with two doors,
+so they make no doorway; three lanes do, where someone sits beyond them (:func:`triple_doors`,
+the 3-edge cuts found by cycle-space labels): people sit in rooms, not in corridors.
 Rooms whose doorway lies in a dead spot are separate pieces of seen space; :func:`gap_doors`
 joins them where trusted links cross the gap, and a piece no larger than a room is one room
 (:func:`outside_room_pieces`): the bridges inside it are its own lanes.
@@ -399,7 +401,7 @@ def bridge_doors(
                 room_like = not fans.forks_ahead(node)
             if room_like and ports:
                 # lanes that only lead on to rooms further in are a corridor, not a room:
-                # a room reaches beyond the way through it (as in :func:`pair_doors`)
+                # a room reaches beyond the way through it (as in :func:`triple_doors`)
                 room_like = _reach_beyond_way(simple, own, [inner, *ports], nx_) * res \
                     >= min_extent / 2
             nested = [k for ch in sorted(tree.neighbors(node)) if parent.get(ch) == node
@@ -994,20 +996,140 @@ def outside_room_pieces(space: Space, doors: list[CriticalPoint], *,
     return [c for c in doors if not room[lab[c.p]]]
 
 
-def pair_doors(
-    g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
-    min_dwell_share: float = 0.0, door_offset: float | None = 1.0, max_side_frac: float = 0.5,
-    reach: float = 15.0, max_width: float | None = None,
-) -> list[CriticalPoint]:
-    """Doorways of rooms with two openings (or lanes looping through one door twice).
+def _cut_labels(simple: nx.Graph, edges: Sequence[tuple[int, int]]) -> npt.NDArray[np.uint64]:
+    """Random cycle-space labels of *edges* (each ``(u, v)`` with ``u < v``), seeded.
 
-    A room entered through two doors hangs off the rest by two paths — a 2-edge cut of the
-    refined skeleton graph. Every pair of edges whose removal cuts off a room-like part (as in
-    :func:`bridge_doors`, holding at most *max_side_frac* of all lanes) gives two doorways;
-    smaller rooms are taken first and a lane belongs to one room only. A side whose lanes stay
-    within half of *min_extent* of the way from one opening to the other is a stretch of
-    corridor between two junctions, not a room. *reach* bounds the search for the partner
-    opening (metres of lanes); the other options are those of :func:`bridge_doors`.
+    Every edge off a spanning forest gets a random 64-bit label, every forest edge the XOR of
+    the labels of the off-forest edges whose cycle runs through it. A set of edges is an edge
+    cut exactly when its labels XOR to zero, up to a chance of 2⁻⁶⁴ per set (Pritchard &
+    Thurimella, *Fast computation of small cuts via cycle space sampling*, ACM TALG 2011): a
+    bridge's label is 0, the two edges of a 2-edge cut have equal labels, and three edges
+    whose labels XOR to 0 are a 3-edge cut.
+
+    Examples
+    --------
+    Three paths from node 0 to node 4, and a pendant edge (a bridge) off node 4:
+
+    >>> g = nx.Graph([(0, 1), (1, 4), (0, 2), (2, 4), (0, 3), (3, 4), (4, 5)])
+    >>> edges = sorted((min(u, v), max(u, v)) for u, v in g.edges())
+    >>> edges
+    [(0, 1), (0, 2), (0, 3), (1, 4), (2, 4), (3, 4), (4, 5)]
+    >>> lab = _cut_labels(g, edges)
+    >>> int(lab[6]), bool(lab[0] == lab[3]), int(lab[0] ^ lab[1] ^ lab[2]), bool(lab[0] ^ lab[1])
+    (0, True, 0, True)
+
+    The bridge is 0, both edges of one path cut node 1 off, the three edges at node 0 cut it
+    off, and two of them alone cut nothing.
+    """
+    index = {e: k for k, e in enumerate(edges)}
+    parent: dict[int, int] = {}
+    up_edge: dict[int, int] = {}
+    order: list[int] = []
+    in_forest = np.zeros(len(edges), dtype=bool)
+    for root in sorted(simple.nodes):
+        if root in parent:
+            continue
+        parent[root] = -1
+        level = [root]
+        while level:
+            below: list[int] = []
+            for u in level:
+                order.append(u)
+                for v in sorted(simple.adj[u]):
+                    if v not in parent:
+                        parent[v] = u
+                        up_edge[v] = index[(min(u, v), max(u, v))]
+                        in_forest[up_edge[v]] = True
+                        below.append(v)
+            level = below
+    label = np.zeros(len(edges), dtype=np.uint64)
+    off = np.flatnonzero(~in_forest)
+    label[off] = np.random.default_rng(0x7EAD).integers(
+        1, np.iinfo(np.uint64).max, size=len(off), dtype=np.uint64, endpoint=True)
+    acc = dict.fromkeys(simple.nodes, np.uint64(0))
+    for k in off:
+        u, v = edges[k]
+        acc[u] ^= label[k]
+        acc[v] ^= label[k]
+    # leaves first: an edge up the forest carries every off-forest label leaving its subtree
+    for v in reversed(order):
+        if parent[v] >= 0:
+            label[up_edge[v]] = acc[v]
+            acc[parent[v]] ^= acc[v]
+    return label
+
+
+def _smaller_side(simple: nx.Graph, cut: Collection[tuple[int, int]], a: int, b: int,
+                  limit: int) -> frozenset[int] | None:
+    """The nodes on the smaller side of the edge cut *cut* (edges ``(u, v)``, ``u < v``)
+    between *a* and *b*: both sides grown breadth first in turn until one is complete; None
+    when both pass *limit* nodes first, or *a* and *b* stay joined."""
+    sides = ({a}, {b})
+    fronts = ([a], [b])
+    while True:
+        for s in (0, 1):
+            grown: list[int] = []
+            for u in fronts[s]:
+                for v in simple.adj[u]:
+                    if v in sides[s] or (min(u, v), max(u, v)) in cut:
+                        continue
+                    if v in sides[1 - s]:
+                        return None
+                    sides[s].add(v)
+                    grown.append(v)
+            if not grown:
+                return frozenset(sides[s])
+            fronts[s][:] = grown
+            if len(sides[0]) > limit and len(sides[1]) > limit:
+                return None
+
+
+#: A room with three doors spans at most this between them (metres): the openings of a 3-edge
+#: cut lie this close together (:func:`triple_doors`; 8 m lost rooms, 16 m found no more).
+TRIPLE_REACH_M = 12.0
+
+
+def triple_doors(
+    g: nx.MultiGraph, skel: Skeleton, space: Space, *, min_extent: float = 2.0,
+    door_offset: float | None = 1.0, max_side_frac: float = 0.5,
+    reach: float = TRIPLE_REACH_M, max_width: float | None = None,
+) -> list[CriticalPoint]:
+    """Doorways of rooms with three openings that someone sits in: 3-edge cuts of the lanes.
+
+    A room with one door hangs off the rest of the building by a bridge of the refined
+    skeleton graph (:func:`bridge_doors`); a room with three doors — a meeting room between
+    two corridors and its neighbour, an office walked through — by three lanes, one through
+    each door. The cuts are found as triples of edges whose cycle-space labels XOR to zero
+    (:func:`_cut_labels`), their openings at most *reach* metres apart. Three lanes also cut
+    off pieces of a corridor walked in parallel lanes, or part of a loop of lanes round a
+    table, so the side cut off must be a room: it spans *min_extent* (:meth:`_Side.room_sized`)
+    and its lanes reach at least half that beyond the way between its openings (a corridor
+    stretch runs from one to the next), it holds at most *max_side_frac* of all lanes, and
+    **someone sits in it** (lane dwell at least :data:`SEAT_RATIO` times its median): people
+    sit in rooms, not in corridors. Smaller rooms are taken first and a lane belongs to one
+    room only. Each doorway lies on its lane *door_offset* metres from the outer end (the way
+    a lane leaves a corridor's centre line), no wider than *max_width*
+    (:func:`_door_on`); the three lie pairwise at least *min_extent* apart, which three
+    lanes round one table need not.
+
+    Parameters
+    ----------
+    g : networkx.MultiGraph
+        Skeleton graph of linked space (:func:`treadmap.topology.graph.skeleton_graph`).
+    skel : Skeleton
+        The skeleton and its clearance.
+    space : Space
+        Linked space with its dwell layer (none: no doorways).
+    min_extent, door_offset, max_side_frac, max_width : float, keyword-only
+        The room's least span and the doors' spacing (metres), the doorway's offset along
+        its lane, the largest share of all lanes a room holds, the widest doorway line.
+    reach : float, keyword-only
+        The three openings lie at most this far apart, metres.
+
+    Returns
+    -------
+    list of CriticalPoint
+        Three per room found, sorted by pixel.
     """
     if g.number_of_edges() == 0 or space.dwell is None:
         return []
@@ -1015,88 +1137,88 @@ def pair_doors(
     nx_ = space.shape[1]
     dw = _lane_dwell(space)
     cl = skel.clearance.ravel()
-    h = refine(g)
     simple = nx.Graph()
-    for u, v, d in sorted(h.edges(data=True), key=lambda e: (e[0], e[1], e[2]["length"])):
+    for u, v, d in sorted(refine(g).edges(data=True),
+                          key=lambda e: (e[0], e[1], e[2]["length"])):
         if u == v or simple.has_edge(u, v):
             continue
         simple.add_edge(u, v, pixels=d["pixels"], length=d["length"],
                         side=_edge_side(d["pixels"], nx_, res, dw, d["length"], cl))
-    if simple.number_of_edges() < 3:
+    if simple.number_of_edges() < 4:
         return []
-    bridges = {(min(u, v), max(u, v)) for u, v in nx.bridges(simple)}
-    total = _Side()
-    for _, _, d in simple.edges(data=True):
-        total.add(d["side"])
-    dwell_per_m = total.dwell / max(total.length, 1e-9)
-    found: list[tuple[float, tuple[int, int], tuple[int, int], frozenset[int]]] = []
     edges = sorted((min(u, v), max(u, v)) for u, v in simple.edges())
-    for e1 in edges:
-        if e1 in bridges:
+    label = _cut_labels(simple, edges)
+    live = np.flatnonzero(label != 0)  # bridges are no part of a minimal 3-edge cut
+    if len(live) < 3:
+        return []
+    mid = np.array([divmod(int(simple.edges[e]["pixels"][len(simple.edges[e]["pixels"]) // 2]),
+                           nx_) for e in edges], dtype=np.float64)
+    pairs = cKDTree(mid[live]).query_pairs(reach / res, output_type="ndarray")
+    if len(pairs) == 0:
+        return []
+    a_k, b_k = live[pairs[:, 0]], live[pairs[:, 1]]
+    want = label[a_k] ^ label[b_k]
+    by_label = np.argsort(label, kind="stable")
+    sorted_label = label[by_label]
+    start = np.searchsorted(sorted_label, want)
+    # equal labels are a 2-edge cut, which makes no doorway: their XOR 0 is no third edge
+    hit = (want != 0) & (start < len(label))
+    hit[hit] = sorted_label[start[hit]] == want[hit]
+    triples: set[tuple[int, int, int]] = set()
+    for a, b, k in zip(a_k[hit], b_k[hit], start[hit], strict=True):
+        while k < len(label) and sorted_label[k] == label[a] ^ label[b]:
+            c = int(by_label[k])
+            if np.hypot(*(mid[c] - mid[a])) * res <= reach and \
+                    np.hypot(*(mid[c] - mid[b])) * res <= reach:
+                lo, md, hi = sorted((int(a), int(b), c))
+                triples.add((lo, md, hi))
+            k += 1
+    lanes = np.unique(np.concatenate([d["pixels"] for _, _, d in simple.edges(data=True)]))
+    seat = SEAT_RATIO * float(np.median(dw[lanes]))
+    total = sum((d["side"].length for _, _, d in simple.edges(data=True)), 0.0)
+    limit = max(8, simple.number_of_nodes() // 2)
+    seen: set[frozenset[int]] = set()
+    found: list[tuple[float, tuple[tuple[int, int], ...], frozenset[int]]] = []
+    for t in sorted(triples):
+        cut = tuple(edges[k] for k in t)
+        nodes = _smaller_side(simple, set(cut), cut[0][0], cut[0][1], limit)
+        if nodes is None or len(nodes) < 2 or nodes in seen:
             continue
-        # a room is small: look for the partner opening within *reach* metres of lanes only;
-        # the cut-off side must not touch the edge of that neighbourhood
-        near = nx.multi_source_dijkstra_path_length(simple, set(e1), cutoff=reach,
-                                                    weight="length")
-        # connectivity only, read off the adjacency: a subgraph view iterates far slower
-        local = nx.Graph()
-        local.add_nodes_from(near)
-        local.add_edges_from((u, v) for u in near for v in simple.adj[u] if v in near)
-        edge_of_local = {n for n in local if simple.degree(n) > local.degree(n)}
-        local.remove_edge(*e1)
-        for u, v in nx.bridges(local):
-            e2 = (min(u, v), max(u, v))
-            if e2 in bridges or e2 <= e1:
-                continue
-            local.remove_edge(*e2)
-            comp = nx.node_connected_component(local, e1[0])
-            local.add_edge(*e2)
-            other = set(local.nodes) - comp
-            if comp & edge_of_local and other & edge_of_local:
-                continue  # both sides reach beyond the neighbourhood: not a cut of the building
-            if comp & edge_of_local:
-                side_nodes = other
-            elif other & edge_of_local:
-                side_nodes = comp
-            else:  # the whole building lies within reach: cut off the smaller part
-                side_nodes = comp if len(comp) <= len(other) else other
-            side = _Side()
-            for _a, _b, d in simple.subgraph(side_nodes).edges(data=True):
-                side.add(d["side"])
-            if side.length > max_side_frac * total.length:
-                continue
-            if not (side.room_sized(res, min_extent)
-                    and side.dwell >= min_dwell_share * dwell_per_m * side.length):
-                continue
-            # a corridor between two junctions is cut off by two edges too, but all its lanes
-            # run from one opening to the other: a room extends beyond the way through it
-            ins = [e[0] if e[0] in side_nodes else e[1] for e in (e1, e2)]
-            if _reach_beyond_way(simple, side_nodes, ins, nx_) * res < min_extent / 2:
-                continue
-            found.append((side.length, e1, e2, frozenset(side_nodes)))
-    found.sort(key=lambda t: (t[0], t[1], t[2]))
+        seen.add(nodes)
+        side = _Side()
+        for u in nodes:
+            for v, d in simple.adj[u].items():
+                if u < v and v in nodes:
+                    side.add(d["side"])
+        # a room whose doors lie within *reach* of each other spans at most twice that
+        if side.length > max_side_frac * total or side.peak < seat \
+                or not side.room_sized(res, min_extent) or side.extent(res) > 2.0 * reach:
+            continue
+        ins = [e[0] if e[0] in nodes else e[1] for e in cut]
+        if _reach_beyond_way(simple.subgraph(nodes), nodes, ins, nx_) * res < min_extent / 2:
+            continue
+        found.append((side.length, cut, nodes))
+    found.sort(key=lambda f: (f[0], f[1]))
     taken: set[int] = set()
     out: list[CriticalPoint] = []
-    for _, e1, e2, nodes in found:
+    for _, cut, nodes in found:
         if nodes & taken:
             continue
-        pair: list[CriticalPoint] = []
-        for e in (e1, e2):
+        doors: list[CriticalPoint] = []
+        for e in cut:
             pix = simple.edges[e]["pixels"]
             inner = e[0] if e[0] in nodes else e[1]
             if int(pix[0]) == inner:
                 pix = pix[::-1]
-            # (lines over specks, as for bridge doors, made pairs worse: 14 plans, two seeds)
             cp = _door_on(pix, skel, space, offset=door_offset, max_width=max_width)
             if cp is not None:
-                pair.append(cp)
-        if len(pair) != 2:
-            continue
-        # two doors of one room lie apart; the two sides of a table or desk do not
-        if np.hypot(pair[0].p[0] - pair[1].p[0], pair[0].p[1] - pair[1].p[1]) * res < min_extent:
+                doors.append(cp)
+        if len(doors) != 3 or min(
+                np.hypot(x.p[0] - y.p[0], x.p[1] - y.p[1])
+                for k, x in enumerate(doors) for y in doors[k + 1:]) * res < min_extent:
             continue
         taken |= nodes
-        out += pair
+        out += doors
     out.sort(key=lambda c: c.p)
     return out
 

@@ -7,11 +7,12 @@ figures and for routes); :func:`to_topology` turns it into the shared
 :class:`treadmap.model.Topology`.
 
 Movement mode differs in one stage: on linked space the doorway candidates are the bridges of
-the skeleton graph that cut off room-like parts (:mod:`treadmap.topology.movement`), not the
-clearance minima, which on a net of walking lanes mark lanes rather than doors. The lanes closed
-into walked floor (:mod:`treadmap.topology.walked`) add the bridges their lanes hide (several
-lanes through one door) and small offices found by the seat in them; regions are then split at
-the doorways of the walked floor's own map-mode segmentation.
+the skeleton graph that cut off room-like parts, and the 3-edge cuts that cut off rooms people
+sit in (:mod:`treadmap.topology.movement`), not the clearance minima, which on a net of
+walking lanes mark lanes rather than doors. The lanes closed into walked floor
+(:mod:`treadmap.topology.walked`) add the bridges their lanes hide (several lanes through one
+door) and small offices found by the seat in them; regions are then split at the doorways of
+the walked floor's own map-mode segmentation.
 """
 
 from __future__ import annotations
@@ -49,9 +50,9 @@ from treadmap.topology.movement import (
     gap_doors,
     merge_wide_openings,
     outside_room_pieces,
-    pair_doors,
     seen_narrowings,
     sitting_places,
+    triple_doors,
 )
 from treadmap.topology.objects import FoundObject, find_objects
 from treadmap.topology.regions import (
@@ -98,9 +99,10 @@ CORRIDOR_ELONGATION = 4.0
 #: doorways of that kind lying within 0.5 m of a real door, pooled over three simulated weeks
 #: of the 14 dev plans (seeds 1 and 2, and seed 1 under the social force model; 1,499
 #: doorways, on 6096d05). In each week a lane through a wall line is surest (0.65-0.87) and a
-#: 2-edge cut or a walked floor's split among the least sure (0.17-0.37).
-DOOR_CONFIDENCE = {"wall": 0.77, "gap": 0.6, "bridge": 0.56, "walked": 0.34, "pair": 0.26,
-                   "split": 0.25}
+#: walked floor's split among the least sure (0.17-0.37). A 3-edge cut (``triple``, added
+#: later): 48 of 197 (seeds 1 and 2 at four cell phases each).
+DOOR_CONFIDENCE = {"wall": 0.77, "gap": 0.6, "bridge": 0.56, "walked": 0.34, "split": 0.25,
+                   "triple": 0.24}
 
 
 @dataclass(slots=True)
@@ -187,10 +189,13 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                 g, skel, space, max_width=door_width,
                 floor_clearance=clearance_field(lanes_floor.free, space.res)[0]), "bridge")
             bridged = [c.p for c in pts]
-            # a pair's doorway this near a bridge's is that door again (seeds 1 / 2: doorway F1
-            # +0.007 / +0.012 against 0.5 m)
-            pts += apart_from(_found_by(pair_doors(g, skel, space, max_width=door_width), "pair"),
-                              pts, NESTED_DOOR_M / space.res)
+            # a room with three doors that someone sits in: a 3-edge cut; one of its doorways this
+            # near a bridge's is that door again. Two lanes (a 2-edge cut) made doorways too, 47
+            # of 62 inside one GT room; in their place (seeds 1 / 2, four cell phases each):
+            # recall +0.007 / +0.012, mean best IoU +0.009 / +0.005, doorway F1 +0.010 / +0.011,
+            # adjacency F1 -0.004 / +0.002, precision -0.003 / -0.001
+            pts += apart_from(_found_by(triple_doors(g, skel, space, max_width=door_width),
+                                        "triple"), pts, NESTED_DOOR_M / space.res)
             # rooms entered by several lanes through one door: one passage of walked floor
             pts += _found_by(walked_doors(space, pts, max_width=door_width,
                                           min_area_m2=min_room_area, rooms_at=bridged,

@@ -1,6 +1,6 @@
 """Doorways of walked space: the lanes closed into a map and segmented as one (movement mode).
 
-The bridge and pair doorways of :mod:`treadmap.topology.movement` read how the lanes are
+The bridge and triple doorways of :mod:`treadmap.topology.movement` read how the lanes are
 organised. A room whose lanes join the rest by more paths than its doors — parallel lanes
 through one door, a loop through it, lanes along both sides of a desk block — hangs off the
 rest by no bridge, and stays merged with its neighbour. Closed over the gaps between its lanes
