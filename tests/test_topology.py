@@ -779,7 +779,7 @@ def test_a_walked_narrowing_narrower_than_the_noise_spreads_a_lane_is_no_door() 
 
 def _room_with_three_doors(*, seat: bool) -> Space:
     """A corridor lane (19.5 m) with desks across it, and a room walked as a ring of lanes
-    round its table (10.8 m × 2.7 m) entered through three doors 5.4 m apart: no bridge nor
+    round its table (11.1 m × 3 m) entered through three doors 5.4 m apart: no bridge nor
     2-edge cut cuts the room off, three lanes do. *seat*: someone sits at the room's far side."""
     free = np.zeros((60, 140), dtype=bool)
     free[15:17, 5:135] = True
