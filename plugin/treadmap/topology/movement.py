@@ -1165,8 +1165,8 @@ def triple_doors(
     hit = (want != 0) & (start < len(label))
     hit[hit] = sorted_label[start[hit]] == want[hit]
     triples: set[tuple[int, int, int]] = set()
-    for a, b, k in zip(a_k[hit], b_k[hit], start[hit], strict=True):
-        while k < len(label) and sorted_label[k] == label[a] ^ label[b]:
+    for a, b, x, k in zip(a_k[hit], b_k[hit], want[hit], start[hit], strict=True):
+        while k < len(label) and sorted_label[k] == x:
             c = int(by_label[k])
             if np.hypot(*(mid[c] - mid[a])) * res <= reach and \
                     np.hypot(*(mid[c] - mid[b])) * res <= reach:
@@ -1195,7 +1195,7 @@ def triple_doors(
                 or not side.room_sized(res, min_extent) or side.extent(res) > 2.0 * reach:
             continue
         ins = [e[0] if e[0] in nodes else e[1] for e in cut]
-        if _reach_beyond_way(simple.subgraph(nodes), nodes, ins, nx_) * res < min_extent / 2:
+        if _reach_beyond_way(simple, nodes, ins, nx_) * res < min_extent / 2:
             continue
         found.append((side.length, cut, nodes))
     found.sort(key=lambda f: (f[0], f[1]))
