@@ -60,7 +60,12 @@ joins them where trusted links cross the gap, and a piece no larger than a room 
 (:func:`outside_room_pieces`): the bridges inside it are its own lanes.
 
 Two regions touching along more than a door's width are one room split at a branching of its
-lanes (:func:`merge_wide_openings`). Free space for all this is :func:`movement_space`: every
+lanes (:func:`merge_wide_openings`). Rooms do not overlap either: two regions joined by a doorway
+whose lanes' boxes are both no larger than a room (``OVERLAP_ROOM_M2``) and overlap by
+``OVERLAP_SHARE`` of the smaller are lanes of one room cut apart where they fork on the way to
+different desks, and are one region — unless the group so joined has more than
+``OVERLAP_MAX_DOORS`` doorways to the rest, a hub walked through rather than a room
+(:func:`merge_overlapping_rooms`). Free space for all this is :func:`movement_space`: every
 seen cell and every linked edge of the (reflection-free) Linkage Diagram, and the lanes of
 rooms seldom entered rejoined across their gaps.
 
@@ -1407,6 +1412,107 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
         parent[drop] = keep
         out.append((keep, drop))
     return out
+
+
+#: Rooms do not overlap (:func:`merge_overlapping_rooms`): two regions whose lanes' boxes are both
+#: at most this large (m², a large office) ...
+OVERLAP_ROOM_M2 = 60.0
+#: ... and overlap by at least this share of the smaller box are one room. On the 14 dev plans
+#: (four cell phases; seeds 1 / 2; at most 2 doorways out) 40 m² gained 0.008 / 0.006 mean best
+#: IoU, 60 m² 0.011 / 0.008, 100 m² 0.011 / 0.009 with more adjacency F1 lost (-0.002 /
+#: -0.005); at 60 m² a share of 0.2 gained 0.013 / 0.009 but lost adjacency F1 (-0.003 /
+#: -0.007).
+OVERLAP_SHARE = 0.3
+#: ... unless the regions so joined have more doorways than this to other regions: a corridor's
+#: piece with a room's lane in its box is a hub, and taking the room into it makes the hub that
+#: room (at 40 m²: adjacency F1 -0.002 / -0.008 with no bound, 3 doorways -0.002 / -0.005,
+#: 2 doorways 0 / -0.002).
+OVERLAP_MAX_DOORS = 2
+
+
+def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[int, int]],
+                            res: float, *, max_box_m2: float = OVERLAP_ROOM_M2,
+                            min_share: float = OVERLAP_SHARE,
+                            max_doors: int = OVERLAP_MAX_DOORS) -> list[tuple[int, int]]:
+    """Pairs of regions to merge because their lanes' boxes overlap like one room's.
+
+    Lanes from a room's door fan out to its desks; where they fork, a bridge of the skeleton
+    graph can cut off a branch as a room of its own (:func:`bridge_doors`), and the room is
+    split into regions whose lanes cross each other's extent. Rooms are disjoint: the boxes of
+    two rooms' lanes meet at most along a wall. Two regions *a*, *b* joined by a doorway of
+    *doors* are one room when both boxes (pixel rows and columns spanned by their labels in
+    *rooms*, which the cells' alignment with the walls keeps along them) are at most
+    *max_box_m2* and their intersection is at least *min_share* of the smaller. Pairs are
+    judged on the regions as given, not as merged (a merged box grows and would swallow its
+    neighbours); each connected group of pairs is merged into its lowest label unless it has
+    more than *max_doors* doorways to regions outside it (a hub, say a corridor's piece with a
+    room's lane in its box, not a room).
+
+    Parameters
+    ----------
+    rooms : int array
+        Region labels (0: no region).
+    doors : sequence of (int, int)
+        The two region labels each doorway joins, one pair per doorway.
+    res : float
+        Pixel size, metres.
+    max_box_m2, min_share, max_doors : keyword-only
+        See above (module constants ``OVERLAP_ROOM_M2``, ``OVERLAP_SHARE``,
+        ``OVERLAP_MAX_DOORS``).
+
+    Returns
+    -------
+    list of (int, int)
+        ``(keep, drop)`` label pairs in the order they are to be applied.
+
+    Examples
+    --------
+    A room's lanes along two of its walls (region 1) and a lane across it to a desk, cut off
+    where it forks (region 2), are one room; a lane off to a second room (3) stays apart:
+
+    >>> import numpy as np
+    >>> rooms = np.zeros((40, 60), dtype=np.int32)
+    >>> rooms[5:7, 5:35] = 1
+    >>> rooms[5:35, 5:7] = 1
+    >>> rooms[20:22, 10:30] = 2
+    >>> rooms[5:35, 40:42] = 3
+    >>> merge_overlapping_rooms(rooms, [(1, 2), (1, 3)], 0.2)
+    [(1, 2)]
+
+    A hub is not a room: with three doorways to regions beyond, the pair stays apart.
+
+    >>> merge_overlapping_rooms(rooms, [(1, 2), (1, 3), (1, 4), (2, 5)], 0.2)
+    []
+    """
+    boxes = ndi.find_objects(rooms)
+
+    def box_of(label: int) -> tuple[slice, slice] | None:
+        return boxes[label - 1] if 0 < label <= len(boxes) else None
+
+    def area(box: tuple[slice, slice]) -> float:
+        return float((box[0].stop - box[0].start) * (box[1].stop - box[1].start)) * res * res
+
+    pairs = nx.Graph()
+    for a, b in doors:
+        ba, bb = box_of(a), box_of(b)
+        if a == b or ba is None or bb is None:
+            continue
+        small = min(area(ba), area(bb))
+        if max(area(ba), area(bb)) >= max_box_m2 or small <= 0.0:
+            continue
+        rows = min(ba[0].stop, bb[0].stop) - max(ba[0].start, bb[0].start)
+        cols = min(ba[1].stop, bb[1].stop) - max(ba[1].start, bb[1].start)
+        if max(rows, 0) * max(cols, 0) * res * res > min_share * small:
+            pairs.add_edge(min(a, b), max(a, b))
+    group = {n: min(c) for c in nx.connected_components(pairs) for n in c}
+    outward: dict[int, int] = {}
+    for a, b in doors:
+        ga, gb = group.get(a, a), group.get(b, b)
+        if a > 0 and b > 0 and ga != gb:
+            outward[ga] = outward.get(ga, 0) + 1
+            outward[gb] = outward.get(gb, 0) + 1
+    return [(group[n], n) for n in sorted(group)
+            if n != group[n] and outward.get(group[n], 0) <= max_doors]
 
 
 #: Trusted links rejoining a seldom-walked lane (:func:`~treadmap.topology.linked.rejoined_lanes`)
