@@ -441,20 +441,20 @@ def test_merge_overlapping_rooms_joins_lanes_of_one_room_but_not_rooms_or_hubs()
     from treadmap.topology.movement import merge_overlapping_rooms
 
     # at 0.2 m: region 1 a room's lanes along two walls (6 m x 6 m box), 2 and 3 lanes forking
-    # across it (3 off 2), 4 a room beside it whose box touches 1's along a wall, 5 a lane in a
-    # large hall's box (region 6: 10 m x 10 m)
+    # off them across the room, 4 a room beside it whose box touches 1's along a wall, 5 a
+    # lane in a large hall's box (region 6: 10 m x 10 m)
     rooms = np.zeros((80, 120), dtype=np.int32)
     rooms[5:7, 5:35] = 1
     rooms[5:35, 5:7] = 1
     rooms[20:22, 10:30] = 2
     rooms[10:20, 28:30] = 2
-    rooms[12:18, 15:17] = 3  # forks off 2, within 2's box
+    rooms[12:18, 15:17] = 3
     rooms[5:35, 35:37] = 4
     rooms[5:7, 37:65] = 4
     rooms[30:80, 70:72] = 6
     rooms[30:32, 70:120] = 6
     rooms[40:42, 75:100] = 5
-    doors = [(1, 2), (2, 3), (1, 4), (6, 5), (4, 6)]
+    doors = [(1, 2), (1, 3), (1, 4), (6, 5), (4, 6)]
     # the forked lanes go into the room (the lowest label); the room beside it and the hall
     # with a lane in its box (larger than a room) stay apart
     assert merge_overlapping_rooms(rooms, doors, 0.2) == [(1, 2), (1, 3)]
@@ -462,8 +462,16 @@ def test_merge_overlapping_rooms_joins_lanes_of_one_room_but_not_rooms_or_hubs()
         (1, 2), (1, 3), (5, 6)]
     # a share the crossing lane's box does not reach
     assert merge_overlapping_rooms(rooms, [(1, 3)], 0.2, min_share=1.0) == []
+    # a way through (doorways on two sides) is no lane off the room's lanes
+    assert merge_overlapping_rooms(rooms, [(1, 3), (3, 4)], 0.2) == []
+    # a corridor's piece below the room, 1.2 m wide, that the room's lanes reach 0.4 m into
+    # through its door: most of the piece's box, but no deeper than a door
+    piece = rooms.copy()
+    piece[33:39, 8:35] = 9
+    assert merge_overlapping_rooms(piece, [(1, 9)], 0.2) == []
+    assert merge_overlapping_rooms(piece, [(1, 9)], 0.2, min_depth=0.3) == [(1, 9)]
     # a hub: the room's lanes with three doorways to other regions keep their pieces apart
-    hub = [*doors, (1, 7), (3, 8)]
+    hub = [*doors, (1, 7), (1, 8)]
     assert merge_overlapping_rooms(rooms, hub, 0.2) == []
     assert merge_overlapping_rooms(rooms, hub, 0.2, max_doors=3) == [(1, 2), (1, 3)]
 

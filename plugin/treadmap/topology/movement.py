@@ -91,6 +91,7 @@ goes round) moves along the path, up to ``SHIFT_M``, to one that does.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, replace
 
@@ -1418,11 +1419,22 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
 #: at most this large (m², a large office) ...
 OVERLAP_ROOM_M2 = 60.0
 #: ... and overlap by at least this share of the smaller box are one room. On the 14 dev plans
-#: (four cell phases; seeds 1 / 2; at most 2 doorways out) 40 m² gained 0.008 / 0.006 mean best
+#: (four cell phases; seeds 1 / 2; at most 2 doorways out; measured before the leaf and depth
+#: tests below) 40 m² gained 0.008 / 0.006 mean best
 #: IoU, 60 m² 0.011 / 0.008, 100 m² 0.011 / 0.009 with more adjacency F1 lost (-0.002 /
 #: -0.005); at 60 m² a share of 0.2 gained 0.013 / 0.009 but lost adjacency F1 (-0.003 /
 #: -0.007).
 OVERLAP_SHARE = 0.3
+#: ... and, along each axis, by at least this much (metres) or across the whole of one box: a
+#: room's lanes reach through its door into the box of the corridor's piece beyond by the
+#: wall's thickness and a lane's wobble (0.3-0.5 m in the drift scenario's building, whose
+#: corridor pieces, 1.1 m wide, its rooms took in without this test), where lanes of one room
+#: cross each other's boxes by metres or lie across them. On the dev plans no figure moves by
+#: more than 0.002 with it; as a plain depth on both axes, 1.0 m and 1.5 m lost mean best IoU.
+OVERLAP_DEPTH_M = 0.75
+# The smaller of the two must be a leaf (its one doorway joins it to the other): in the drift
+# scenario's building, after a door closed, a corridor's piece (doorways at both ends) went into
+# the region of the room beside it; on the dev plans this costs 0.003 / 0.001 mean best IoU.
 #: ... unless the regions so joined have more doorways than this to other regions: a corridor's
 #: piece with a room's lane in its box is a hub, and taking the room into it makes the hub that
 #: room (at 40 m²: adjacency F1 -0.002 / -0.008 with no bound, 3 doorways -0.002 / -0.005,
@@ -1433,6 +1445,7 @@ OVERLAP_MAX_DOORS = 2
 def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[int, int]],
                             res: float, *, max_box_m2: float = OVERLAP_ROOM_M2,
                             min_share: float = OVERLAP_SHARE,
+                            min_depth: float = OVERLAP_DEPTH_M,
                             max_doors: int = OVERLAP_MAX_DOORS) -> list[tuple[int, int]]:
     """Pairs of regions to merge because their lanes' boxes overlap like one room's.
 
@@ -1442,7 +1455,11 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
     two rooms' lanes meet at most along a wall. Two regions *a*, *b* joined by a doorway of
     *doors* are one room when both boxes (pixel rows and columns spanned by their labels in
     *rooms*, which the cells' alignment with the walls keeps along them) are at most
-    *max_box_m2* and their intersection is at least *min_share* of the smaller. Pairs are
+    *max_box_m2*, the smaller has no other doorway (a lane cut off where it forks is a leaf; a
+    piece with doorways on two sides is a way through, a corridor's piece), and their
+    intersection is at least *min_share* of the smaller and, along each axis, *min_depth*
+    metres or the whole of one box (a room's lanes reach a little way through its door into the
+    box beyond; lanes of one room cross each other's boxes). Pairs are
     judged on the regions as given, not as merged (a merged box grows and would swallow its
     neighbours); each connected group of pairs is merged into its lowest label unless it has
     more than *max_doors* doorways to regions outside it (a hub, say a corridor's piece with a
@@ -1456,9 +1473,9 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
         The two region labels each doorway joins, one pair per doorway.
     res : float
         Pixel size, metres.
-    max_box_m2, min_share, max_doors : keyword-only
+    max_box_m2, min_share, min_depth, max_doors : keyword-only
         See above (module constants ``OVERLAP_ROOM_M2``, ``OVERLAP_SHARE``,
-        ``OVERLAP_MAX_DOORS``).
+        ``OVERLAP_DEPTH_M``, ``OVERLAP_MAX_DOORS``).
 
     Returns
     -------
@@ -1492,17 +1509,25 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
     def area(box: tuple[slice, slice]) -> float:
         return float((box[0].stop - box[0].start) * (box[1].stop - box[1].start)) * res * res
 
+    n_doors = Counter(x for a, b in doors if a != b and a > 0 and b > 0 for x in (a, b))
     pairs = nx.Graph()
     for a, b in doors:
         ba, bb = box_of(a), box_of(b)
         if a == b or ba is None or bb is None:
             continue
+        if n_doors[a if area(ba) <= area(bb) else b] > 1:
+            continue  # the smaller is a way through, not a lane off the room's lanes
         small = min(area(ba), area(bb))
         if max(area(ba), area(bb)) >= max_box_m2 or small <= 0.0:
             continue
         rows = min(ba[0].stop, bb[0].stop) - max(ba[0].start, bb[0].start)
         cols = min(ba[1].stop, bb[1].stop) - max(ba[1].start, bb[1].start)
-        if max(rows, 0) * max(cols, 0) * res * res > min_share * small:
+        # along each axis: deeper than a lane reaches through a door, or across one box
+        if any(n * res < min_depth and n < min(ea, eb) for n, ea, eb in (
+                (rows, ba[0].stop - ba[0].start, bb[0].stop - bb[0].start),
+                (cols, ba[1].stop - ba[1].start, bb[1].stop - bb[1].start))):
+            continue
+        if rows * cols * res * res > min_share * small:
             pairs.add_edge(min(a, b), max(a, b))
     group = {n: min(c) for c in nx.connected_components(pairs) for n in c}
     outward: dict[int, int] = {}

@@ -258,8 +258,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
                                              max_width=door_width)
             # rooms do not overlap: regions whose lanes' boxes do are one room's lanes, cut apart
             # where they fork for different desks (seeds 1 / 2, four cell phases each: mean best
-            # IoU +0.011 / +0.008, recall +0.013 / +0.012, doorway F1 +0.011 / +0.008, precision
-            # -0.002 / -0.002, adjacency F1 0 / -0.003)
+            # IoU +0.008 / +0.007, recall +0.009 / +0.009, doorway F1 +0.006 / +0.005, precision
+            # -0.001 / -0.001, adjacency F1 0 / -0.001)
             joined = [(int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
                       for k in part.doors]
             overlap_extent = _extents(part.rooms, space.res)
