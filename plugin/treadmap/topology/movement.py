@@ -62,10 +62,11 @@ joins them where trusted links cross the gap, and a piece no larger than a room 
 Two regions touching along more than a door's width are one room split at a branching of its
 lanes (:func:`merge_wide_openings`). Rooms do not overlap either: two regions joined by a doorway
 whose lanes' boxes are both no larger than a room (``OVERLAP_ROOM_M2``) and overlap by
-``OVERLAP_SHARE`` of the smaller are lanes of one room cut apart where they fork on the way to
-different desks, and are one region — unless the group so joined has more than
-``OVERLAP_MAX_DOORS`` doorways to the rest, a hub walked through rather than a room
-(:func:`merge_overlapping_rooms`). Free space for all this is :func:`movement_space`: every
+``OVERLAP_SHARE`` of the smaller (and ``OVERLAP_DEPTH_M`` deep) are lanes of one room cut apart
+where they fork on the way to different desks, and are one region — when the smaller is a leaf
+(no doorway but this one: not a way through) and the group so joined has at most
+``OVERLAP_MAX_DOORS`` doorways to the rest (not a hub walked through;
+:func:`merge_overlapping_rooms`). Free space for all this is :func:`movement_space`: every
 seen cell and every linked edge of the (reflection-free) Linkage Diagram, and the lanes of
 rooms seldom entered rejoined across their gaps.
 
