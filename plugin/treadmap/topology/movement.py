@@ -1421,10 +1421,9 @@ def merge_wide_openings(rooms: npt.NDArray[np.int32], res: float, *,
 OVERLAP_ROOM_M2 = 60.0
 #: ... and overlap by at least this share of the smaller box are one room. On the 14 dev plans
 #: (four cell phases; seeds 1 / 2; at most 2 doorways out; measured before the leaf and depth
-#: tests below) 40 m² gained 0.008 / 0.006 mean best
-#: IoU, 60 m² 0.011 / 0.008, 100 m² 0.011 / 0.009 with more adjacency F1 lost (-0.002 /
-#: -0.005); at 60 m² a share of 0.2 gained 0.013 / 0.009 but lost adjacency F1 (-0.003 /
-#: -0.007).
+#: tests below) 40 m² gained 0.008 / 0.006 mean best IoU, 60 m² 0.011 / 0.008, 100 m² 0.011 /
+#: 0.009 with more adjacency F1 lost (-0.002 / -0.005); at 60 m² a share of 0.2 gained 0.013 /
+#: 0.009 but lost adjacency F1 (-0.003 / -0.007).
 OVERLAP_SHARE = 0.3
 #: ... and, along each axis, by at least this much (metres) or across the whole of one box: a
 #: room's lanes reach through its door into the box of the corridor's piece beyond by the
@@ -1433,9 +1432,6 @@ OVERLAP_SHARE = 0.3
 #: cross each other's boxes by metres or lie across them. On the dev plans no figure moves by
 #: more than 0.002 with it; as a plain depth on both axes, 1.0 m and 1.5 m lost mean best IoU.
 OVERLAP_DEPTH_M = 0.75
-# The smaller of the two must be a leaf (its one doorway joins it to the other): in the drift
-# scenario's building, after a door closed, a corridor's piece (doorways at both ends) went into
-# the region of the room beside it; on the dev plans this costs 0.003 / 0.001 mean best IoU.
 #: ... unless the regions so joined have more doorways than this to other regions: a corridor's
 #: piece with a room's lane in its box is a hub, and taking the room into it makes the hub that
 #: room (at 40 m²: adjacency F1 -0.002 / -0.008 with no bound, 3 doorways -0.002 / -0.005,
@@ -1516,29 +1512,29 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
         ba, bb = box_of(a), box_of(b)
         if a == b or ba is None or bb is None:
             continue
-        if n_doors[a if area(ba) <= area(bb) else b] > 1:
-            continue  # the smaller is a way through, not a lane off the room's lanes
-        small = min(area(ba), area(bb))
-        if max(area(ba), area(bb)) >= max_box_m2 or small <= 0.0:
+        size_a, size_b = area(ba), area(bb)
+        # the smaller must be a leaf: in the drift scenario's building, after a door closed, a
+        # corridor's piece (doorways at both ends) went into the room beside it; on the dev
+        # plans the test costs 0.003 / 0.001 mean best IoU
+        if n_doors[a if size_a <= size_b else b] > 1:
             continue
-        rows = min(ba[0].stop, bb[0].stop) - max(ba[0].start, bb[0].start)
-        cols = min(ba[1].stop, bb[1].stop) - max(ba[1].start, bb[1].start)
+        small = min(size_a, size_b)
+        if max(size_a, size_b) >= max_box_m2 or small <= 0.0:
+            continue
+        over = [min(sa.stop, sb.stop) - max(sa.start, sb.start)
+                for sa, sb in zip(ba, bb, strict=True)]
         # along each axis: deeper than a lane reaches through a door, or across one box
-        if any(n * res < min_depth and n < min(ea, eb) for n, ea, eb in (
-                (rows, ba[0].stop - ba[0].start, bb[0].stop - bb[0].start),
-                (cols, ba[1].stop - ba[1].start, bb[1].stop - bb[1].start))):
+        if any(n * res < min_depth and n < min(sa.stop - sa.start, sb.stop - sb.start)
+               for n, sa, sb in zip(over, ba, bb, strict=True)):
             continue
-        if rows * cols * res * res > min_share * small:
+        if over[0] * over[1] * res * res > min_share * small:
             pairs.add_edge(min(a, b), max(a, b))
     group = {n: min(c) for c in nx.connected_components(pairs) for n in c}
-    outward: dict[int, int] = {}
-    for a, b in doors:
-        ga, gb = group.get(a, a), group.get(b, b)
-        if a > 0 and b > 0 and ga != gb:
-            outward[ga] = outward.get(ga, 0) + 1
-            outward[gb] = outward.get(gb, 0) + 1
+    outward = Counter(g for a, b in doors if a > 0 and b > 0
+                      for ga, gb in [(group.get(a, a), group.get(b, b))] if ga != gb
+                      for g in (ga, gb))
     return [(group[n], n) for n in sorted(group)
-            if n != group[n] and outward.get(group[n], 0) <= max_doors]
+            if n != group[n] and outward[group[n]] <= max_doors]
 
 
 #: Trusted links rejoining a seldom-walked lane (:func:`~treadmap.topology.linked.rejoined_lanes`)

@@ -262,9 +262,8 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             # -0.001 / -0.001, adjacency F1 0 / -0.001)
             joined = [(int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
                       for k in part.doors]
-            overlap_extent = _extents(part.rooms, space.res)
             for keep, drop in merge_overlapping_rooms(part.rooms, joined, space.res):
-                _merge_region(part, keep, drop, overlap_extent)
+                _merge_region(part, keep, drop)
             part.rooms = sitting_places(seen, space, part.rooms)
         else:
             pts = dedupe(critical_points(g, skel, space.free, space.res,
@@ -294,12 +293,14 @@ def _extents(rooms: npt.NDArray[np.int32], res: float) -> dict[int, float]:
             for k, box in enumerate(ndi.find_objects(rooms), start=1) if box is not None}
 
 
-def _merge_region(part: Partition, keep: int, drop: int, extent: dict[int, float]) -> None:
-    """Relabel region *drop* as *keep* (pixels and candidate map); *keep* spans the larger
-    of the two extents."""
+def _merge_region(part: Partition, keep: int, drop: int,
+                  extent: dict[int, float] | None = None) -> None:
+    """Relabel region *drop* as *keep* (pixels and candidate map); in *extent*, where the
+    extents are still wanted, *keep* spans the larger of the two."""
     part.rooms[part.rooms == drop] = keep
     part.room_of[part.room_of == drop] = keep
-    extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
+    if extent is not None:
+        extent[keep] = max(extent.get(keep, 0.0), extent.pop(drop, 0.0))
 
 
 def _unique_id(prefix: str, x: float, y: float, used: set[str]) -> str:
