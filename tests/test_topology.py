@@ -901,6 +901,43 @@ def test_a_small_office_walked_only_to_its_seat_is_a_room_of_its_own() -> None:
     assert len(topo.doorways) == 1 and office.id in topo.doorways[0].connects
 
 
+
+
+def test_the_doorway_of_a_room_off_the_corridor_someone_sits_in_is_marked_seated() -> None:
+    from treadmap.topology.movement import bridge_doors
+    from treadmap.topology.pipeline import _kept_rooms
+    from treadmap.topology.regions import Cut
+
+    # three rooms off one corridor lane, each a grid of lanes (as in bridge_doors' example);
+    # someone sits in the middle one
+    free = np.zeros((50, 170), dtype=bool)
+    free[8:10, 27:149] = True
+    for c in (20, 75, 130):
+        free[9:22, c + 12:c + 14] = True
+        for k in range(0, 25, 6):
+            free[22 + k:24 + k, c:c + 26] = True
+        for k in range(0, 27, 6):
+            free[22:46, c + k:c + k + 2] = True
+    dwell = free.astype(np.float64)
+    dwell[40:42, 88:90] = 5000.0
+    space = Space(free=free, res=0.15, dwell=dwell)
+    skel = skeleton_of(space)
+    g = skeleton_graph(skel, space.res)
+    plain = bridge_doors(g, skel, space, max_width=1.5)
+    marked = bridge_doors(g, skel, space, max_width=1.5, seat_marks=100.0)
+    # the same three doorways, where they were: only the seated room's is marked
+    assert [c.p for c in marked] == [c.p for c in plain] and len(plain) == 3
+    assert [c.seated for c in plain] == [False, False, False]
+    assert [c.seated for c in marked] == [False, True, False]
+    # a seated doorway keeps its room however small (the region decisions' keep set)
+    cut = Cut(point=marked[1], a=1, b=2, door=True)
+    size = np.array([0, 500, 12])
+    assert _kept_rooms([cut], np.arange(3), size, lambda q: float(size[q]), min_px=10) \
+        == frozenset({2})
+    cut.point = plain[1]
+    assert _kept_rooms([cut], np.arange(3), size, lambda q: float(size[q]), min_px=10) \
+        == frozenset()
+
 def _draw_lane(free: np.ndarray, start: tuple[int, int], end: tuple[int, int], *,
                beside: int = -1, spur_at: int | None = None) -> None:
     """Draw a straight lane 2 px wide (the second pixel *beside* it in x) from *start* to

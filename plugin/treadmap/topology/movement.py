@@ -49,7 +49,10 @@ pass in a second, so a seat stands out of the lane dwell by orders of magnitude
 (``SEAT_RATIO``). With *seat_ratio* set, a leaf of the bridge tree off its root (no room
 found further in) that holds a seat and spans at least ``SEAT_MIN_M`` is a room however
 small; its doorway is marked ``seated``. :func:`treadmap.topology.walked.walked_doors` asks
-this of the walked floor, where the lanes through one door are closed into one passage.
+this of the walked floor, where the lanes through one door are closed into one passage. With
+*seat_marks* set, a room off the root found by its size whose lanes hold a seat is marked
+``seated`` too: a room someone sits in off a corridor is kept however little of it the lanes
+cover (the region decisions merge regions under a room's area into a neighbour).
 
 A room with several doors hangs off the rest by several paths. Two lanes (a 2-edge cut) cut
 off more stretches of corridor and loops of lanes inside one room than rooms with two doors,
@@ -206,6 +209,7 @@ def bridge_doors(
     min_dwell_share: float = 0.0, door_offset: float | None = 1.0,
     max_width: float | None = None, leaves_only: bool = False,
     rooms_at: Sequence[tuple[int, int]] = (), seat_ratio: float | None = None,
+    seat_marks: float | None = None,
     floor_clearance: npt.NDArray[np.float64] | None = None,
 ) -> list[CriticalPoint]:
     """Doorway lines on the bridges of the skeleton graph that cut off room-like parts.
@@ -237,6 +241,11 @@ def bridge_doors(
         Where set, a leaf off the root holding a seat (lane dwell at least *seat_ratio* times
         its median along the lanes) and spanning ``SEAT_MIN_M`` is a room however small
         (module docstring); its doorway is marked ``seated``.
+    seat_marks : float or None, keyword-only
+        Where set, the doorway of a room off the root found by its size (not by a seat) is
+        marked ``seated`` when its lanes and the bridge into it hold lane dwell at least
+        *seat_marks* times the median along the lanes: a room someone sits in, kept however
+        small its region (module docstring). Its doorway lies where it would anyway.
     floor_clearance : float array or None, keyword-only
         The clearance (:func:`~treadmap.topology.skeleton.clearance_field`, metres) of the
         walked floor of *space* (:func:`treadmap.topology.walked.walked_floor`, same raster).
@@ -337,7 +346,9 @@ def bridge_doors(
         simple.edges[b]["length"] for b in bridges)
     lanes = np.unique(np.concatenate([d["pixels"] for _, _, d in simple.edges(data=True)]))
     dwell_per_m = float(dw[lanes].sum()) / max(total_len, 1e-9)
-    seat = float("inf") if seat_ratio is None else seat_ratio * float(np.median(dw[lanes]))
+    median_dwell = float(np.median(dw[lanes]))
+    seat = float("inf") if seat_ratio is None else seat_ratio * median_dwell
+    marks = float("inf") if seat_marks is None else seat_marks * median_dwell
 
     def with_bridge(side: _Side, br: tuple[int, int]) -> _Side:
         # *side* and the lane of bridge *br*
@@ -435,7 +446,10 @@ def bridge_doors(
                 # a seated room's lane is short: its door midway, the seat beyond it
                 cp = door_from(br, parent[node], None if seated else door_offset)
                 if cp is not None:
-                    cp.seated = seated
+                    # a room off the corridor someone sits in; deeper in, a seat is a desk of
+                    # the room the lanes are in (marking those split rooms: recall -0.013)
+                    cp.seated = seated or (parent[node] == root
+                                           and with_bridge(s, br).peak >= marks)
                     # a room's doorway just inside this one is this door again
                     for k in nested:
                         o = out[k]

@@ -45,6 +45,7 @@ from treadmap.topology.critical import CriticalPoint, critical_points, dedupe, l
 from treadmap.topology.graph import simplify, skeleton_graph
 from treadmap.topology.movement import (
     NESTED_DOOR_M,
+    SEAT_RATIO,
     SEAT_ROOM_M2,
     bridge_doors,
     gap_doors,
@@ -186,8 +187,11 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
         if mode == "movement":
             # the lanes closed into walked floor: it narrows at a door, where the door is placed
             lanes_floor = walked_floor(space)
+            # a room off a corridor whose lanes hold a seat is kept however small (seeds 1 / 2,
+            # four cell phases each: mean best IoU +0.003 / +0.001, adjacency F1 +0.006 /
+            # +0.002, doorway F1 +0.002 / +0.001, recall -0.003 / 0, precision +0.001 / 0)
             pts = _found_by(bridge_doors(
-                g, skel, space, max_width=door_width,
+                g, skel, space, max_width=door_width, seat_marks=SEAT_RATIO,
                 floor_clearance=clearance_field(lanes_floor.free, space.res)[0]), "bridge")
             bridged = [c.p for c in pts]
             # a room with three doors that someone sits in: a 3-edge cut; one of its doorways this

@@ -177,8 +177,10 @@ def walked_doors(space: Space, known: list[CriticalPoint], *, max_width: float,
     floor = drop_specks(walked_floor(space) if floor is None else floor,
                         min_area_m2=min_area_m2)
     skel = skeleton_of(floor)
+    # a room off the corridor someone sits in is kept however small, as on the lanes
     doors = bridge_doors(skeleton_graph(skel, floor.res), skel, floor, max_width=max_width,
                          leaves_only=True, rooms_at=rooms_at, seat_ratio=SEAT_RATIO,
+                         seat_marks=SEAT_RATIO,
                          floor_clearance=skel.clearance)
     return apart_from([c for c in doors if c.seated or not cross_section(floor.free, c)],
                        known, SAME_DOOR_M / floor.res)
