@@ -996,6 +996,29 @@ def _room_behind_a_dead_spot() -> Space:
     return Space(free=free, res=0.15, dwell=free.astype(np.float64), links=links)
 
 
+
+def test_a_dead_spot_doorway_lies_in_the_middle_of_the_traffic_through_it() -> None:
+    from treadmap.topology.movement import gap_doors
+
+    # a corridor (label 1) and a room (2) with a dead spot 0.9 m deep in the door between them
+    # (columns 50-56, 1.05 m): only links cross it. People pass all through the door, most
+    # of them along its left jamb
+    free = np.zeros((34, 110), dtype=bool)
+    free[2:10, 10:100] = True
+    free[16:30, 40:70] = True
+    links = free.copy()
+    links[10:16, 50:57] = True
+    flow = np.where(links, 3.0, 0.0)
+    flow[10:16, 50] = 5.0
+    rooms = np.zeros(free.shape, dtype=np.int32)
+    rooms[2:10, 10:100] = 1
+    rooms[16:30, 40:70] = 2
+    space = Space(free=free, res=0.15, links=links, flow=flow)
+    (a, b, cp), = gap_doors(space, rooms)
+    assert (a, b) == (1, 2) and cp.source == "gap"
+    # the middle of the door, not its busiest jamb (column 50)
+    assert 52 <= cp.p[1] <= 54 and 10 <= cp.p[0] < 16, cp.p
+
 def test_a_room_behind_a_dead_spot_is_one_room() -> None:
     # inside its own piece the bridge tree is rooted in the room, so its desk lanes hung off
     # the root like rooms off a corridor: the room came out in two regions

@@ -874,8 +874,10 @@ def gap_doors(
     Where the positioning system is blind (a dead spot in a doorway), nobody is sighted but
     the links of everyone passing still cross it (paper §4: links "provide data within dead
     spots"). Each region grows into link-only pixels for half of *max_gap_m*; where two
-    regions' fronts meet, they are joined by a doorway there (at the contact with most
-    traffic). Pairs in *known* (already joined by a doorway) are skipped.
+    regions' fronts meet, they are joined by a doorway there: at the contact pixel nearest to
+    the middle of all their contact, weighted by traffic (people pass through the whole
+    door; the single busiest contact lay beside the door in its wall, 0.5–1.1 m along it, as
+    often as in it). Pairs in *known* (already joined by a doorway) are skipped.
     """
     if space.links is None:
         return []
@@ -891,7 +893,8 @@ def gap_doors(
             break
         lab[new] = grown[new]
     flow = space.flow if space.flow is not None else np.ones(lab.shape)
-    best: dict[tuple[int, int], tuple[float, int, int, int, int]] = {}
+    # per pair of regions: traffic and the two pixels of each contact
+    contacts: dict[tuple[int, int], list[tuple[float, int, int, int, int]]] = {}
     for axis in (0, 1):
         a = lab[:-1, :] if axis == 0 else lab[:, :-1]
         b = lab[1:, :] if axis == 0 else lab[:, 1:]
@@ -905,14 +908,18 @@ def gap_doors(
             key = (min(la, lb), max(la, lb))
             if known is not None and key in known:
                 continue
-            f = float(flow[j, i] + flow[j2, i2])
-            cur = best.get(key)
-            if cur is None or (f, -j, -i) > (cur[0], -cur[1], -cur[2]):
-                best[key] = (f, j, i, j2, i2)
+            contacts.setdefault(key, []).append(
+                (float(flow[j, i] + flow[j2, i2]), j, i, j2, i2))
     out: list[tuple[int, int, CriticalPoint]] = []
     half = max(1, int(round(0.45 / space.res)))
-    for key in sorted(best):
-        _, j, i, j2, i2 = best[key]
+    for key in sorted(contacts):
+        # seeds 1 / 2, four cell phases each (against the busiest contact): doorway F1
+        # +0.012 / +0.014, adjacency F1 +0.005 / +0.001, mean best IoU +0.001 / 0
+        c = np.asarray(contacts[key])
+        w = c[:, 0] + 1e-9
+        mid = (w @ c[:, 1:3]) / w.sum()
+        k = int(np.argmin(((c[:, 1:3] - mid) ** 2).sum(axis=1)))
+        j, i, j2, i2 = (int(v) for v in c[k, 1:])
         dj, di = j2 - j, i2 - i  # unit step across the contact; the doorway runs across it
         q1 = (j - di * half, i + dj * half)
         q2 = (j + di * half, i - dj * half)
