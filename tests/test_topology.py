@@ -1091,6 +1091,32 @@ def test_only_obstacles_smaller_than_a_room_inside_free_space_are_objects() -> N
     assert not obj[0].any() and obj.sum() == 7 * 14
 
 
+
+def test_a_sliver_between_a_wall_crossing_and_a_line_inside_the_room_joins_the_room() -> None:
+    from treadmap.topology.critical import CriticalPoint
+    from treadmap.topology.regions import Cut, decide
+
+    # a corridor (1), a room (3), and between them a sliver 0.45 m deep (2): the lane crosses
+    # the wall at column 40 (a walled line, 1.05 m) and narrows 0.45 m inside at column 44
+    # (0.6 m)
+    free = np.zeros((30, 80), dtype=bool)
+    free[2:28, 2:40] = free[10:17, 40:44] = free[2:28, 44:78] = True
+    labels = np.zeros(free.shape, dtype=np.int32)
+    labels[2:28, 2:40], labels[10:17, 40:44], labels[2:28, 44:78] = 1, 2, 3
+    space = Space(free=free, res=0.15)
+
+    def cut(i: int, a: int, b: int, *, width: float, walled: bool) -> Cut:
+        cp = CriticalPoint(p=(13, i), q1=(9, i), q2=(17, i), clearance=width / 2,
+                           width=width, prominence=0.0, edge=(-1, -1, -1), walled=walled)
+        return Cut(point=cp, a=a, b=b)
+
+    part = decide(space, skeleton_of(space), labels,
+                  [cut(40, 1, 2, width=1.05, walled=True), cut(44, 2, 3, width=0.6, walled=False)],
+                  door_ratio=1e-9, min_room_area=1.0)
+    # the wall's line is the doorway; the sliver is the room's, though its cut there is narrower
+    assert [part.cuts[k].point.p for k in part.doors] == [(13, 40)]
+    assert part.room_of[2] == part.room_of[3] != part.room_of[1]
+
 def test_two_regions_reaching_one_opening_from_one_side_are_one_space() -> None:
     from treadmap.topology.critical import CriticalPoint
     from treadmap.topology.pipeline import _one_space_per_opening

@@ -12,7 +12,9 @@ stops there; we go on and decide which cuts are doorways, merging the regions jo
   traffic through it (``flow``: the busiest lane across the line), which the doorway carries on
   into the state, the export and the graph.
 * **Size.** Regions smaller than ``min_room_area`` are not rooms: they join the neighbour they share
-  the widest cut with.
+  the widest cut with, of the cuts not ``walled`` if there are any (movement mode: a walled line
+  is where a lane crosses a wall, the door; a line a metre inside, where the lanes narrow or
+  branch in the room, leaves a sliver between the two).
 
 Every region gets a polygon in metres, area, kind (room | corridor) and a stable id derived from
 its most interior point.
@@ -219,8 +221,9 @@ def decide(
                 ra, rb = uf.find(c.a), uf.find(c.b)
                 if ra == rb or r not in (ra, rb):
                     continue
-                if best is None or (c.point.width, -c.point.p[0]) > (best.point.width,
-                                                                      -best.point.p[0]):
+                # seeds 1 / 2, four cell phases each, against the widest cut of all: doorway
+                # F1 +0.003 / +0.004, the rest within 0.001
+                if best is None or _join_rank(c) > _join_rank(best):
                     best = c
             if best is not None:
                 merge(best.a, best.b)
@@ -238,6 +241,12 @@ def decide(
     roots_of[0] = 0
     return Partition(candidates=labels, rooms=rooms.astype(np.int32), cuts=cuts, doors=doors,
                      room_of=roots_of)
+
+
+def _join_rank(c: Cut) -> tuple[bool, float, int]:
+    """The order in which a region too small for a room joins a neighbour across its cuts
+    (highest first): not walled, widest, then the lowest row."""
+    return (not c.point.walled, c.point.width, -c.point.p[0])
 
 
 def mask_polygon(mask: npt.NDArray[np.bool_], space: Space) -> Polygon | MultiPolygon:
