@@ -245,7 +245,9 @@ def bridge_doors(
         Where set, the doorway of a room off the root found by its size (not by a seat) is
         marked ``seated`` when its lanes and the bridge into it hold lane dwell at least
         *seat_marks* times the median along the lanes: a room someone sits in, kept however
-        small its region (module docstring). Its doorway lies where it would anyway.
+        small its region (module docstring). Its doorway lies where it would anyway; as a
+        seated one it also stays on inferred floor (:func:`seen_narrowings`) and, on the
+        walked floor, across a corridor (:func:`treadmap.topology.walked.walked_doors`).
     floor_clearance : float array or None, keyword-only
         The clearance (:func:`~treadmap.topology.skeleton.clearance_field`, metres) of the
         walked floor of *space* (:func:`treadmap.topology.walked.walked_floor`, same raster).
@@ -448,7 +450,7 @@ def bridge_doors(
                 if cp is not None:
                     # a room off the corridor someone sits in; deeper in, a seat is a desk of
                     # the room the lanes are in (marking those split rooms: recall -0.013)
-                    cp.seated = seated or (parent[node] == root
+                    cp.seated = seated or (seat_marks is not None and parent[node] == root
                                            and with_bridge(s, br).peak >= marks)
                     # a room's doorway just inside this one is this door again
                     for k in nested:
