@@ -908,19 +908,10 @@ def test_the_doorway_of_a_room_off_the_corridor_someone_sits_in_is_marked_seated
     from treadmap.topology.pipeline import _kept_rooms
     from treadmap.topology.regions import Cut
 
-    # three rooms off one corridor lane, each a grid of lanes (as in bridge_doors' example);
-    # someone sits in the middle one
-    free = np.zeros((50, 170), dtype=bool)
-    free[8:10, 27:149] = True
-    for c in (20, 75, 130):
-        free[9:22, c + 12:c + 14] = True
-        for k in range(0, 25, 6):
-            free[22 + k:24 + k, c:c + 26] = True
-        for k in range(0, 27, 6):
-            free[22:46, c + k:c + k + 2] = True
-    dwell = free.astype(np.float64)
-    dwell[40:42, 88:90] = 5000.0
-    space = Space(free=free, res=0.15, dwell=dwell)
+    # three rooms off one corridor lane, each a grid of lanes; someone sits in the middle one
+    space = _lanes_off_a_corridor()
+    assert space.dwell is not None
+    space.dwell[40:42, 88:90] = 5000.0
     skel = skeleton_of(space)
     g = skeleton_graph(skel, space.res)
     plain = bridge_doors(g, skel, space, max_width=1.5)
