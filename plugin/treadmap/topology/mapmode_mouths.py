@@ -160,7 +160,7 @@ def merge_corridor_runs(clearance: npt.NDArray[np.float64], part: Partition, res
     for k in part.doors:
         c = part.cuts[k]
         # a cut names candidate regions; the corridor test is on the regions they belong to
-        a, b = int(part.room_of[c.a]), int(part.room_of[c.b])
+        a, b = part.ends(c)
         if not (corridor[a] and corridor[b]):
             continue
         if door_ratio * c.point.width < min(width[a], width[b]):

@@ -229,8 +229,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             part = decide(space, skel, labels, cuts, door_ratio=1e-9, min_room_area=min_room_area,
                           keep=_kept_rooms(cuts, np.arange(len(area)), area,
                                            lambda q: float(area[q]), min_px=seat_px))
-            known = {(min(int(part.room_of[c.a]), int(part.room_of[c.b])),
-                      max(int(part.room_of[c.a]), int(part.room_of[c.b]))) for c in part.cuts}
+            known = {part.pair(c) for c in part.cuts}
             extent = _extents(part.rooms, space.res)
             for a, b, cp in gap_doors(space, part.rooms, known=known):
                 small = [r for r in (a, b) if extent.get(r, 0.0) < MIN_ROOM_EXTENT_M]
@@ -245,9 +244,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             _one_space_per_opening(part, space.res, extent)
             # regions touching along well over a door's width are one room split at a lane branch,
             # unless a wall is known between them
-            walled = {(min(a, b), max(a, b)) for a, b in (
-                (int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
-                for k in part.doors if part.cuts[k].point.walled)}
+            walled = {part.pair(part.cuts[k]) for k in part.doors if part.cuts[k].point.walled}
             wide = merge_wide_openings(part.rooms, space.res, max_door_m=2.0 * door_width,
                                        apart=walled)
             for keep, drop in wide:
@@ -264,8 +261,7 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             # where they fork for different desks (seeds 1 / 2, four cell phases each: mean best
             # IoU +0.008 / +0.007, recall +0.009 / +0.009, doorway F1 +0.006 / +0.005, precision
             # -0.001 / -0.001, adjacency F1 0 / -0.001)
-            joined = [(int(part.room_of[part.cuts[k].a]), int(part.room_of[part.cuts[k].b]))
-                      for k in part.doors]
+            joined = [part.ends(part.cuts[k]) for k in part.doors]
             for keep, drop in merge_overlapping_rooms(part.rooms, joined, space.res):
                 _merge_region(part, keep, drop)
             part.rooms = sitting_places(seen, space, part.rooms)
@@ -380,8 +376,7 @@ def _absorb_fragments(part: Partition, res: float, extent: dict[int, float], *,
             continue
         j, i = divmod(k, win.shape[1])
         _merge_region(part, int(win[idx[0, j, i], idx[1, j, i]]), lb, extent)
-    part.doors = [k for k in part.doors
-                  if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
+    part.drop_closed_doors()
 
 
 def _one_space_per_opening(part: Partition, res: float, extent: dict[int, float]) -> None:
@@ -404,8 +399,7 @@ def _one_space_per_opening(part: Partition, res: float, extent: dict[int, float]
         near = sorted(cKDTree(pts).query_pairs(limit + 1.0))
         for n1, n2 in near:
             c1, c2 = part.cuts[doors[n1]], part.cuts[doors[n2]]
-            s1 = {int(part.room_of[c1.a]), int(part.room_of[c1.b])}
-            s2 = {int(part.room_of[c2.a]), int(part.room_of[c2.b])}
+            s1, s2 = set(part.ends(c1)), set(part.ends(c2))
             if len(s1) != 2 or len(s2) != 2 or len(s1 & s2) != 1:
                 continue
             if np.hypot(c1.point.p[0] - c2.point.p[0],
@@ -415,8 +409,7 @@ def _one_space_per_opening(part: Partition, res: float, extent: dict[int, float]
             _merge_region(part, min(x, y), max(x, y), extent)
             merged = True
             break
-    part.doors = [k for k in part.doors
-                  if part.room_of[part.cuts[k].a] != part.room_of[part.cuts[k].b]]
+    part.drop_closed_doors()
 
 
 def _one_door_per_opening(part: Partition, space: Space, *, door_width: float) -> None:
@@ -426,9 +419,7 @@ def _one_door_per_opening(part: Partition, space: Space, *, door_width: float) -
     flow = space.flow if space.flow is not None else np.zeros(space.shape)
     by_pair: dict[tuple[int, int], list[int]] = {}
     for k in part.doors:
-        c = part.cuts[k]
-        ra, rb = int(part.room_of[c.a]), int(part.room_of[c.b])
-        by_pair.setdefault((min(ra, rb), max(ra, rb)), []).append(k)
+        by_pair.setdefault(part.pair(part.cuts[k]), []).append(k)
     keep: list[int] = []
     for pair in sorted(by_pair):
         ks = sorted(by_pair[pair], key=lambda k: (-float(flow[part.cuts[k].point.p]),
@@ -562,8 +553,7 @@ def to_topology(res: TopologyResult, *, mode: str = "map") -> Topology:
     for k in res.partition.doors:
         cut = res.partition.cuts[k]
         p = cut.point
-        a = id_of.get(int(res.partition.room_of[cut.a]))
-        b = id_of.get(int(res.partition.room_of[cut.b]))
+        a, b = (id_of.get(r) for r in res.partition.ends(cut))
         if a is None or b is None or a == b:
             continue
         q1, q2 = _xy(space, p.q1), _xy(space, p.q2)

@@ -62,6 +62,37 @@ class Partition:
     doors: list[int] = field(default_factory=list)
     room_of: npt.NDArray[np.int32] = field(default_factory=lambda: np.zeros(1, np.int32))
 
+    def ends(self, cut: Cut) -> tuple[int, int]:
+        """The regions (labels of ``rooms``) on the two sides of *cut*, whose ``a`` and ``b``
+        name candidate regions (mapped through ``room_of``)."""
+        return int(self.room_of[cut.a]), int(self.room_of[cut.b])
+
+    def pair(self, cut: Cut) -> tuple[int, int]:
+        """:meth:`ends` of *cut*, the lower label first: the key of the two regions it joins.
+
+        Examples
+        --------
+        >>> from treadmap.topology.critical import CriticalPoint
+        >>> cp = CriticalPoint(p=(0, 0), q1=(0, 0), q2=(0, 1), clearance=0.5, width=1.0,
+        ...                    prominence=0.0, edge=(-1, -1, -1))
+        >>> part = Partition(candidates=np.zeros((1, 1), np.int32),
+        ...                  rooms=np.zeros((1, 1), np.int32), cuts=[Cut(cp, a=1, b=2)],
+        ...                  doors=[0], room_of=np.array([0, 5, 3], np.int32))
+        >>> part.ends(part.cuts[0]), part.pair(part.cuts[0])
+        ((5, 3), (3, 5))
+        >>> part.room_of[1] = 3                  # region 5 merged into region 3
+        >>> part.drop_closed_doors()
+        >>> part.doors
+        []
+        """
+        a, b = self.ends(cut)
+        return (a, b) if a <= b else (b, a)
+
+    def drop_closed_doors(self) -> None:
+        """Drop from ``doors`` the doorways whose two sides now lie in one region (after
+        regions were merged)."""
+        self.doors = [k for k in self.doors if len(set(self.ends(self.cuts[k]))) == 2]
+
 
 def cut_regions(space: Space,
                 points: list[CriticalPoint]) -> tuple[npt.NDArray[np.int32], list[Cut]]:

@@ -818,7 +818,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
         cp = mpart.cuts[k].point
-        if mpart.room_of[mpart.cuts[k].a] == mpart.room_of[mpart.cuts[k].b]:
+        if len(set(mpart.ends(mpart.cuts[k]))) < 2:
             continue  # its two sides were merged later: no longer a doorway
         if cp.width > max_width or beside[cp.q1] or beside[cp.q2]:
             continue  # wider than a door, or a passage beside a table
@@ -864,7 +864,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     cuts: list[Cut] = []
     for k in part.doors:
         c = part.cuts[k]
-        a, b = int(part.room_of[c.a]), int(part.room_of[c.b])
+        a, b = part.ends(c)
         if a in split or b in split:
             sides = region_sides(rooms, c.point)
             if sides is not None:
