@@ -1537,3 +1537,33 @@ def test_a_seldom_entered_office_seen_as_specks_is_a_room_of_its_own() -> None:
     assert len(topo.regions) == 2, [(r.id, round(r.area_m2, 2)) for r in topo.regions]
     [door] = topo.doorways
     assert abs(door.midpoint[0] - 9.15) < 0.3 and 1.5 < door.midpoint[1] < 3.0, door.midpoint
+
+
+def test_a_wall_line_across_one_of_two_lanes_side_by_side_is_spanned_over_both() -> None:
+    from treadmap.topology.critical import CriticalPoint
+    from treadmap.topology.regions import cut_regions
+    from treadmap.topology.walked import across_openings
+
+    # a corridor walked solid, a room beyond a wall, and two lanes through the door between
+    # them in adjacent cells (one unlinked pixel apart)
+    free = np.zeros((60, 80), dtype=bool)
+    free[2:14, 2:78] = True
+    free[24:56, 10:70] = True
+    free[14:24, 34:36] = free[14:24, 37:39] = True
+    space = Space(free=free, res=0.15, dwell=free.astype(np.float64), noise=0.05)
+    # the crossing found on the left lane, along the wall's line (row 18)
+    wall = CriticalPoint(p=(18, 35), q1=(18, 33), q2=(18, 36), clearance=0.2, width=0.45,
+                         prominence=0.0, edge=(-1, -1, -1), walled=True, source="wall")
+    labels, cuts = cut_regions(space, [wall])
+    assert cuts == []  # the right lane joins the two sides round its end
+    [wide] = across_openings(space, [wall], max_width=1.5)
+    # across both lanes, its point on a lane in the opening's middle
+    assert (wide.q1, wide.q2, wide.p, wide.walled) == ((18, 33), (18, 39), (18, 35), True)
+    labels, cuts = cut_regions(space, [wide])
+    assert len(cuts) == 1 and labels[5, 40] != labels[40, 40]
+    # a line that parts the lanes, and a line no wall confirms, stay as they are
+    assert across_openings(space, [wide], max_width=1.5) == [wide]
+    plain = replace(wall, walled=False)
+    assert across_openings(space, [plain], max_width=1.5) == [plain]
+    # seen with more error than two lanes span, the seam is a lane's ragged edge: no door
+    assert across_openings(replace(space, noise=0.3), [wall], max_width=1.5) == [wall]

@@ -69,6 +69,7 @@ from treadmap.topology.regions import (
 from treadmap.topology.skeleton import Skeleton, clearance_field, skeleton_of
 from treadmap.topology.space import FOUR, Space, box_extent, closed_over
 from treadmap.topology.walked import (
+    across_openings,
     apart_from,
     narrowest_lane,
     segment_walked_floor,
@@ -219,6 +220,9 @@ def analyse(space: Space, *, settings: TopologySettings | None = None,
             pts = [c for c in pts if c.width <= door_width and (c.walled or c.width >= min_width)]
             # floor rejoined from links is inferred, not seen: no narrowing on it makes a door
             pts = seen_narrowings(space, pts)
+            # a line across one of the lanes that pass a door side by side cuts nothing: it
+            # spans them all
+            pts = across_openings(space, pts, max_width=door_width)
             # a room behind a doorway in a dead spot is a piece of its own: no doorways inside it
             pts = outside_room_pieces(space, pts)
             labels, cuts = cut_regions(space, pts)

@@ -753,6 +753,117 @@ def _parts_lanes(free: npt.NDArray[np.bool_], cp: CriticalPoint) -> bool:
     return pieces[0] != pieces[1]
 
 
+#: Lanes through one opening lie side by side; the raster between two of them in adjacent
+#: cells is their unlinked edge, this many pixels (:func:`across_openings`).
+LANE_SEAM_PX = 1
+
+
+def across_openings(space: Space, doors: Sequence[CriticalPoint], *,
+                    max_width: float) -> list[CriticalPoint]:
+    """*doors* with each walled line that does not part the lanes extended along itself over
+    the lanes beside it that pass the same opening, in their order.
+
+    A wall crossing's line (:func:`wall_crossings`, :func:`wall_confirmed`) spans the lane
+    it was found on, between its first pixels off the lanes. People pass a door side by side,
+    so several lanes can cross the wall line through one opening, in adjacent cells whose
+    edge was never linked: one pixel of unlinked edge (``LANE_SEAM_PX``) between them. The
+    lane beside then joins the two sides round the line's end and the line cuts nothing
+    (:func:`~treadmap.topology.regions.cut_regions` drops it: the room goes into the
+    corridor). Where a walled line does not part the lanes (:func:`_parts_lanes`), it is
+    extended at both ends over every further lane that follows such a seam, and the extended
+    line, no wider than *max_width* (a door), replaces it when it does part them; other
+    lines stay as they are. Lanes side by side span at least one lane seen with the
+    positioning error (:func:`narrowest_lane`): narrower, a seam is the error's ragged edge
+    of one lane, and the line stays. The extended line's point is the lane pixel on it
+    nearest the opening's middle. (Seeds 1 / 2 of the 14 dev plans, four cell phases each:
+    mean best IoU +0.004 / 0.000, doorway F1 +0.007 / +0.004, adjacency F1 +0.012 / -0.001,
+    precision +0.001 / +0.001, recall 0 / 0; seed 1 under the social force model, and at 2
+    Hz with 0.15 m r95 error, within 0.002 on every figure; extending every line, not only
+    walled ones:
+    doorway F1 -0.007 on seed 2; over gaps of any width within the walked floor, lines ran
+    along open floor across a room's lanes: adjacency F1 -0.045 on lab_ipa, seed 2.)
+
+    Examples
+    --------
+    Two lanes 0.3 m wide cross a wall line side by side, one unlinked pixel apart, from a
+    corridor (rows 0-9) into a room (rows 14-29). The crossing found on the left one cuts
+    nothing; extended over the right one, it parts the room from the corridor:
+
+    >>> import numpy as np
+    >>> free = np.zeros((30, 60), dtype=bool)
+    >>> free[0:10, 0:60] = True                 # the corridor
+    >>> free[10:14, 28:30] = free[10:14, 31:33] = True
+    >>> free[14:30, 20:40] = True               # the room
+    >>> line = CriticalPoint(p=(12, 28), q1=(12, 27), q2=(12, 30), clearance=0.15,
+    ...                      width=0.45, prominence=0.0, edge=(-1, -1, -1), walled=True)
+    >>> [(c.q1, c.q2, round(c.width, 2)) for c in across_openings(
+    ...     Space(free=free, res=0.15), [line], max_width=1.5)]
+    [((12, 27), (12, 33), 0.9)]
+
+    Two unlinked pixels between the lanes (cells apart, not side by side): two openings.
+
+    >>> free[10:14, 31:33] = False
+    >>> free[10:14, 32:34] = True
+    >>> across_openings(Space(free=free, res=0.15), [line], max_width=1.5)[0].q2
+    (12, 30)
+    """
+    min_width = narrowest_lane(space)
+    return [_across_opening(space.free, c, space.res, min_width, max_width) if c.walled else c
+            for c in doors]
+
+
+def _across_opening(free: npt.NDArray[np.bool_], cp: CriticalPoint, res: float,
+                    min_width: float, max_width: float) -> CriticalPoint:
+    """The walled line *cp* extended over the lanes beside it (:func:`across_openings`)."""
+    if _parts_lanes(free, cp):
+        return cp
+    u = np.array([cp.q2[0] - cp.q1[0], cp.q2[1] - cp.q1[1]], dtype=np.float64)
+    norm = float(np.hypot(u[0], u[1]))
+    if norm == 0.0:
+        return cp
+    u /= norm
+    ny, nx_ = free.shape
+    max_px = max_width / res
+    ends: list[tuple[int, int]] = []
+    for sign in (-1.0, 1.0):
+        end: tuple[int, int] | None = None  # the first pixel off the last lane met
+        on_lane, seam, t = True, 0, 0.0
+        while t <= max_px:
+            t += 1.0
+            j = int(round(cp.p[0] + sign * t * u[0]))
+            i = int(round(cp.p[1] + sign * t * u[1]))
+            if not (0 <= j < ny and 0 <= i < nx_):
+                break
+            if free[j, i]:
+                on_lane, seam = True, 0
+                continue
+            if on_lane:
+                end = (j, i)
+            on_lane, seam = False, seam + 1
+            if seam > LANE_SEAM_PX:
+                break
+        else:
+            return cp  # a lane runs on along the wall line further than a door is wide
+        if end is None:
+            return cp
+        ends.append(end)
+    q1, q2 = ends
+    if {q1, q2} == {cp.q1, cp.q2}:
+        return cp
+    width = float(np.hypot(q1[0] - q2[0], q1[1] - q2[1])) * res
+    if not min_width <= width <= max_width:
+        return cp
+    # its point: the lane pixel on the line nearest the opening's middle
+    n = int(round(float(np.hypot(q2[0] - q1[0], q2[1] - q1[1]))))
+    on = [(j, i) for j, i in ((int(round(q1[0] + (q2[0] - q1[0]) * k / n)),
+                               int(round(q1[1] + (q2[1] - q1[1]) * k / n))) for k in range(n + 1))
+          if free[j, i]]
+    mid = ((q1[0] + q2[0]) / 2.0, (q1[1] + q2[1]) / 2.0)
+    p = min(on, key=lambda q: (np.hypot(q[0] - mid[0], q[1] - mid[1]), q)) if on else cp.p
+    wide = replace(cp, p=p, q1=q1, q2=q2, width=width, clearance=width / 2.0)
+    return wide if _parts_lanes(free, wide) else cp
+
+
 def _objects(free: npt.NDArray[np.bool_], res: float, *,
              max_extent: float) -> npt.NDArray[np.bool_]:
     """Obstacles enclosed by free space and spanning less than *max_extent* metres: things
