@@ -854,7 +854,7 @@ def _across_opening(free: npt.NDArray[np.bool_], cp: CriticalPoint, res: float,
     if not min_width <= width <= max_width:
         return cp
     # its point: the lane pixel on the line nearest the opening's middle
-    n = int(round(float(np.hypot(q2[0] - q1[0], q2[1] - q1[1]))))
+    n = max(1, int(round(float(np.hypot(q2[0] - q1[0], q2[1] - q1[1])))))
     on = [(j, i) for j, i in ((int(round(q1[0] + (q2[0] - q1[0]) * k / n)),
                                int(round(q1[1] + (q2[1] - q1[1]) * k / n))) for k in range(n + 1))
           if free[j, i]]
