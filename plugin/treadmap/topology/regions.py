@@ -88,10 +88,15 @@ class Partition:
         a, b = self.ends(cut)
         return (a, b) if a <= b else (b, a)
 
+    def closed(self, cut: Cut) -> bool:
+        """Whether the two sides of *cut* now lie in one region (merged since it was cut)."""
+        a, b = self.ends(cut)
+        return a == b
+
     def drop_closed_doors(self) -> None:
-        """Drop from ``doors`` the doorways whose two sides now lie in one region (after
-        regions were merged)."""
-        self.doors = [k for k in self.doors if len(set(self.ends(self.cuts[k]))) == 2]
+        """Drop from ``doors`` the doorways that are :meth:`closed` (after regions were
+        merged)."""
+        self.doors = [k for k in self.doors if not self.closed(self.cuts[k])]
 
 
 def cut_regions(space: Space,

@@ -779,9 +779,8 @@ def across_openings(space: Space, doors: Sequence[CriticalPoint], *,
     mean best IoU +0.004 / 0.000, doorway F1 +0.007 / +0.004, adjacency F1 +0.012 / -0.001,
     precision +0.001 / +0.001, recall 0 / 0; seed 1 under the social force model, and at 2
     Hz with 0.15 m r95 error, within 0.002 on every figure; extending every line, not only
-    walled ones:
-    doorway F1 -0.007 on seed 2; over gaps of any width within the walked floor, lines ran
-    along open floor across a room's lanes: adjacency F1 -0.045 on lab_ipa, seed 2.)
+    walled ones: doorway F1 -0.007 on seed 2; over gaps of any width within the walked floor,
+    lines ran along open floor across a room's lanes: adjacency F1 -0.045 on lab_ipa, seed 2.)
 
     Examples
     --------
@@ -929,7 +928,7 @@ def split_at_walked_doors(space: Space, part: Partition, walked: WalkedFloor, *,
     found: list[CriticalPoint] = []
     for k in sorted(mpart.doors, key=lambda k: mpart.cuts[k].point.p):
         cp = mpart.cuts[k].point
-        if len(set(mpart.ends(mpart.cuts[k]))) < 2:
+        if mpart.closed(mpart.cuts[k]):
             continue  # its two sides were merged later: no longer a doorway
         if cp.width > max_width or beside[cp.q1] or beside[cp.q2]:
             continue  # wider than a door, or a passage beside a table
