@@ -76,14 +76,17 @@ def test_unknown_plan_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_topoloop_attributes_the_iou_lost() -> None:
     # tools/topoloop.py: the GT itself loses nothing; one region over the whole plan loses each
-    # room's IoU to merging, and every room split in two halves loses it to splitting
+    # room's IoU to merging, and every room split in two halves loses it to splitting; a
+    # doorway far from every GT door between the two halves of one room cuts that room in
+    # two, one as far off between two rooms does not
     from dataclasses import replace
 
     import numpy as np
-    from shapely.geometry import Polygon, box
+    from shapely.geometry import LineString, Polygon, box
 
     from treadmap.evaluate import truth_as_topology
     from treadmap.export import prediction_from_geojson, to_geojson
+    from treadmap.model import Doorway
 
     shared_path("floorplans", "ipa")
     load_chain()  # topoloop imports it by name
@@ -95,7 +98,8 @@ def test_topoloop_attributes_the_iou_lost() -> None:
 
     def lost(topo: object) -> dict[str, float]:
         pred = prediction_from_geojson(to_geojson(topo), source="test")  # type: ignore[arg-type]
-        return loop.losses(truth, pred, graded)  # type: ignore[no-any-return]
+        cont = loop.contingency(truth, pred)
+        return loop.losses(loop.graded_room_rows(truth, cont, graded))  # type: ignore[no-any-return]
 
     none = lost(gt)
     assert none["split"] == none["merged"] == none["both"] == 0.0
@@ -116,6 +120,29 @@ def test_topoloop_attributes_the_iou_lost() -> None:
     halves.regions = regions
     half = lost(halves)
     assert half["n_split"] >= 0.8 * len(truth.rooms) and half["merged"] == 0.0
+    gt_doors = np.array([(d.x, d.y) for d in truth.doorways])
+    far = {}
+    for r in regions:
+        x0, y0, x1, y1 = r.polygon.bounds
+        c = ((x0 + x1) / 2, (y0 + y1) / 2)
+        if np.hypot(*(gt_doors - c).T).min() > 2.0:
+            far[r.id] = (r, c)
+    halves_of = {rid[:-2] for rid in far if rid.endswith("-0") and rid[:-2] + "-1" in far}
+    assert len(halves_of) >= 2, "two rooms whose halves lie far from every door"
+    room, other = sorted(halves_of)[:2]
+    (xa, ya), (xb, _) = far[room + "-0"][1], far[room + "-1"][1]
+    xo, yo = far[other + "-0"][1]
+    mids = [((xa + xb) / 2, ya), (xo, yo)]
+    assert min(np.hypot(*(gt_doors - m).T).min() for m in mids) > 1.5
+    halves.doorways = [
+        Doorway(id="in", line=LineString([(mids[0][0], ya - 0.4), (mids[0][0], ya + 0.4)]),
+                width_m=0.8, clearance_m=0.4, connects=(room + "-0", room + "-1")),
+        Doorway(id="between", line=LineString([(xo - 0.4, yo), (xo + 0.4, yo)]), width_m=0.8,
+                clearance_m=0.4, connects=(room + "-0", other + "-0"))]
+    pred = prediction_from_geojson(to_geojson(halves), source="test")
+    counted = loop.far_in_room(pred, loop.contingency(truth, pred), gt_doors,
+                               {"in": "bridge", "between": "gap"})
+    assert counted == {"bridge": 1}
 
 
 def test_coarsen_thins_each_person_and_adds_the_error_asked_for() -> None:

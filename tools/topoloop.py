@@ -11,14 +11,16 @@ rooms-entered metrics of ``make eval`` and where the mean IoU is lost:
 * *merged* — more than 25 % of its best segment lies outside it;
 
 and predicted doorways by distance to the nearest GT doorway, in all and by the evidence that
-proposed them (``found_by``). Its figures equal ``make eval``'s
+proposed them (``found_by``), with how many of those farthest off lie inside one GT room (both
+their regions mostly in it: a room cut in two, not a door misplaced); ``--worst N`` lists the
+N graded rooms with the lowest best IoU. Its figures equal ``make eval``'s
 for the same code and week (same sightings, settings and scorer); ``make eval`` stays the figure
 of record.
 
 Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
-        [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]]
+        [--worst N] [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]]
         [--shift S] [--phases N] [--json rows.json]
 
 ``--turn DEG`` asks whether the method depends on how the building lies in the positioning
@@ -204,33 +206,58 @@ def graded_rooms(truth: Any, sightings: Any) -> Any:
     return sightings_per_room(truth, x, y) >= MIN_SIGHTINGS
 
 
-def losses(truth: Any, prediction: Any, graded: Any) -> dict[str, float]:
-    """IoU lost over the GT rooms flagged in *graded*, by cause (module docstring)."""
+def contingency(truth: Any, prediction: Any) -> npt.NDArray[np.int64]:
+    """Pixels of each GT room (row, label; row 0: outside every room) in each predicted
+    region (column k + 1 for ``prediction.regions[k]``; column 0: none), the regions filled
+    over the GT's free space as the scorer fills them."""
     from treadmap.evaluate import geodesic_fill, rasterise_regions
 
     raw = rasterise_regions(prediction.regions, shape=truth.shape, resolution=truth.resolution)
     filled = geodesic_fill(raw, truth.plan.free | (truth.labels > 0))
     n_seg, n_rooms = len(prediction.regions), len(truth.rooms)
     m = truth.labels > 0
-    cont = np.bincount(truth.labels[m].astype(np.int64) * (n_seg + 1) + filled[m],
+    return np.bincount(truth.labels[m].astype(np.int64) * (n_seg + 1) + filled[m],
                        minlength=(n_rooms + 1) * (n_seg + 1)).reshape(n_rooms + 1, n_seg + 1)
+
+
+def graded_room_rows(truth: Any, cont: npt.NDArray[np.int64],
+                     graded: Any) -> list[dict[str, Any]]:
+    """Each GT room flagged in *graded* (and at least 1 m²): its label, centre and area, its
+    best IoU, how many regions hold over 10 % of it, and how its IoU is lost (module
+    docstring: split, merged, both or rest)."""
     room_px, seg_px = cont.sum(1), cont[1:, 1:].sum(0)
-    out = dict.fromkeys(("split", "merged", "both", "rest", "n_split", "n_merged", "n_both"),
-                        0.0)
     min_px = 1.0 / truth.resolution ** 2
-    for r in range(1, n_rooms + 1):
-        if not graded[r] or room_px[r] < min_px or n_seg == 0:
+    rows: list[dict[str, Any]] = []
+    if cont.shape[1] < 2:
+        return rows
+    for r in range(1, len(truth.rooms) + 1):
+        if not graded[r] or room_px[r] < min_px:
             continue
         inter = cont[r, 1:]
         iou = inter / (room_px[r] + seg_px - inter)
         s = int(np.argmax(iou))
         split = inter[s] < 0.75 * room_px[r]
         merged = inter[s] < 0.75 * seg_px[s]
-        kind = "both" if split and merged else "split" if split else "merged" if merged \
-            else "rest"
-        out[kind] += float(1.0 - iou[s])
-        if kind != "rest":
-            out["n_" + kind] += 1
+        jj, ii = np.nonzero(truth.labels == r)
+        rows.append({"room": r, "x": round(float(ii.mean() * truth.resolution), 1),
+                     "y": round(float((truth.shape[0] - jj.mean()) * truth.resolution), 1),
+                     "area_m2": round(float(room_px[r]) * truth.resolution ** 2, 1),
+                     "iou": float(iou[s]),
+                     "regions": int((inter > 0.1 * room_px[r]).sum()),
+                     "kind": "both" if split and merged else "split" if split
+                     else "merged" if merged else "rest"})
+    return rows
+
+
+def losses(rooms: list[dict[str, Any]]) -> dict[str, float]:
+    """IoU lost over the graded GT *rooms* (:func:`graded_room_rows`), by cause (module
+    docstring), and how many rooms each cause takes."""
+    out = dict.fromkeys(("split", "merged", "both", "rest", "n_split", "n_merged", "n_both"),
+                        0.0)
+    for room in rooms:
+        out[room["kind"]] += 1.0 - room["iou"]
+        if room["kind"] != "rest":
+            out["n_" + room["kind"]] += 1
     return out
 
 
@@ -267,8 +294,32 @@ def run_plan(args: tuple[str, int, float, float, float]) -> dict[str, Any]:
     row["door_distance_by_source"] = by_source
     row["door_counts"] = {k: [entered[k][n] for n in ("n_truth", "n_predicted", "matched")]
                           for k in ("doorways", "doorways_1m", "adjacency")}
-    row["losses"] = losses(truth, prediction, graded_rooms(truth, sightings))
+    cont = contingency(truth, prediction)
+    row["rooms"] = graded_room_rows(truth, cont, graded_rooms(truth, sightings))
+    row["losses"] = losses(row["rooms"])
+    row["far_in_room"] = far_in_room(prediction, cont, gt, found_by)
     return row
+
+
+def far_in_room(prediction: Any, cont: npt.NDArray[np.int64], gt: npt.NDArray[np.float64],
+                found_by: dict[str, str]) -> dict[str, int]:
+    """Predicted doorways over the last distance bin from every GT doorway whose two regions
+    lie mostly in one GT room (a room cut in two, not a door misplaced), by *found_by* (the
+    evidence of each doorway, by id)."""
+    if cont.shape[1] < 2:
+        return {}
+    major = cont[:, 1:].argmax(axis=0)  # per region: the GT room (0: none) holding most of it
+    column = {rid: k for k, (rid, _) in enumerate(prediction.regions)}
+    out: dict[str, int] = {}
+    for d in prediction.doorways or []:
+        dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
+        if dist <= DISTANCE_BINS_M[-1] or d.connects is None:
+            continue
+        a, b = (column.get(r) for r in d.connects)
+        if a is not None and b is not None and major[a] == major[b] and major[a] > 0:
+            src = found_by.get(d.id) or "?"
+            out[src] = out.get(src, 0) + 1
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -288,6 +339,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shift", type=float, default=0.0,
                     help="move the cells' origin by this many metres along x and y (how much "
                          "the figures depend on where the cell boundaries fall)")
+    ap.add_argument("--worst", type=int, default=0,
+                    help="list this many graded rooms with the lowest best IoU (one phase)")
     ap.add_argument("--phases", type=int, default=1,
                     help="run at this many cell phases (shifts k * cell / N, k = 0 .. N-1, "
                          "added to --shift) and print each one's means and their mean")
@@ -342,12 +395,28 @@ def main(argv: list[str] | None = None) -> int:
     for src in sorted(sources, key=lambda s: (-int(sources[s].sum()), s)):
         print(f"  found by {src:9s} " + ", ".join(f"{lab} {int(n)}" for lab, n in zip(
             BIN_LABELS, sources[src], strict=True)))
+    inside: dict[str, int] = {}
+    for r in rows:
+        for src, n in r["far_in_room"].items():
+            inside[src] = inside.get(src, 0) + n
+    print(f"  {BIN_LABELS[-1]} off and inside one GT room (a room cut in two): "
+          f"{sum(inside.values())}" + "".join(
+              f", {src} {n}" for src, n in sorted(inside.items(), key=lambda t: (-t[1], t[0]))))
     counts = np.sum([r["door_counts"]["doorways"] for r in rows], axis=0)
     within1 = np.sum([r["door_counts"]["doorways_1m"] for r in rows], axis=0)
     print(f"graded GT doorways {int(counts[0])}, predicted {int(counts[1])}, matched "
           f"{int(counts[2])} within 0.5 m, {int(within1[2])} within 1 m")
     adj = np.sum([r["door_counts"]["adjacency"] for r in rows], axis=0)
     print(f"room-graph edges: GT {int(adj[0])}, predicted {int(adj[1])}, both {int(adj[2])}")
+    if a.worst:
+        worst = sorted(((room["iou"], r["plan"], room) for r in rows for room in r["rooms"]),
+                       key=lambda t: (t[0], t[1], t[2]["room"]))[:a.worst]
+        print(f"the {len(worst)} worst graded rooms (plan, GT label, centre, area, best IoU, "
+              "regions holding over 10 % of it, loss):")
+        for iou, plan, room in worst:
+            print(f"  {plan:18s} {room['room']:3d}  ({room['x']:5.1f}, {room['y']:5.1f})  "
+                  f"{room['area_m2']:6.1f} m²  IoU {iou:.2f}  {room['regions']} regions  "
+                  f"{room['kind']}")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0
