@@ -140,7 +140,7 @@ def test_topoloop_attributes_the_iou_lost() -> None:
         Doorway(id="between", line=LineString([(xo - 0.4, yo), (xo + 0.4, yo)]), width_m=0.8,
                 clearance_m=0.4, connects=(room + "-0", other + "-0"))]
     pred = prediction_from_geojson(to_geojson(halves), source="test")
-    counted = loop.far_in_room(pred, loop.contingency(truth, pred), gt_doors,
+    counted = loop.far_in_room(pred, pred.doorways, loop.contingency(truth, pred),
                                {"in": "bridge", "between": "gap"})
     assert counted == {"bridge": 1}
 

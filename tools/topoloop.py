@@ -284,12 +284,15 @@ def run_plan(args: tuple[str, int, float, float, float]) -> dict[str, Any]:
     hist = [0] * (len(DISTANCE_BINS_M) + 1)
     by_source: dict[str, list[int]] = {}
     found_by = {d.id: d.found_by for d in topo.doorways}
+    far = []  # the doorways in the last distance bin
     for d in prediction.doorways or []:
         dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
         b = int(np.searchsorted(DISTANCE_BINS_M, dist))
         hist[b] += 1
         src = found_by.get(d.id) or "?"
         by_source.setdefault(src, [0] * (len(DISTANCE_BINS_M) + 1))[b] += 1
+        if b == len(DISTANCE_BINS_M):
+            far.append(d)
     row["door_distance_hist"] = hist
     row["door_distance_by_source"] = by_source
     row["door_counts"] = {k: [entered[k][n] for n in ("n_truth", "n_predicted", "matched")]
@@ -297,23 +300,23 @@ def run_plan(args: tuple[str, int, float, float, float]) -> dict[str, Any]:
     cont = contingency(truth, prediction)
     row["rooms"] = graded_room_rows(truth, cont, graded_rooms(truth, sightings))
     row["losses"] = losses(row["rooms"])
-    row["far_in_room"] = far_in_room(prediction, cont, gt, found_by)
+    row["far_in_room"] = far_in_room(prediction, far, cont, found_by)
     return row
 
 
-def far_in_room(prediction: Any, cont: npt.NDArray[np.int64], gt: npt.NDArray[np.float64],
+def far_in_room(prediction: Any, far: list[Any], cont: npt.NDArray[np.int64],
                 found_by: dict[str, str]) -> dict[str, int]:
-    """Predicted doorways over the last distance bin from every GT doorway whose two regions
-    lie mostly in one GT room (a room cut in two, not a door misplaced), by *found_by* (the
-    evidence of each doorway, by id)."""
+    """Of the doorways *far* of *prediction* (those over the last distance bin from every GT
+    doorway), those whose two regions lie mostly in one GT room (a room cut in two, not a
+    door misplaced; *cont*: :func:`contingency`), counted by *found_by* (the evidence of each
+    doorway, by id)."""
     if cont.shape[1] < 2:
         return {}
     major = cont[:, 1:].argmax(axis=0)  # per region: the GT room (0: none) holding most of it
     column = {rid: k for k, (rid, _) in enumerate(prediction.regions)}
     out: dict[str, int] = {}
-    for d in prediction.doorways or []:
-        dist = float(np.hypot(gt[:, 0] - d.x, gt[:, 1] - d.y).min()) if len(gt) else np.inf
-        if dist <= DISTANCE_BINS_M[-1] or d.connects is None:
+    for d in far:
+        if d.connects is None:
             continue
         a, b = (column.get(r) for r in d.connects)
         if a is not None and b is not None and major[a] == major[b] and major[a] > 0:

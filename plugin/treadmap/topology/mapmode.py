@@ -148,7 +148,7 @@ def merge_cross_sections(free: npt.NDArray[np.bool_], part: Partition,
     for k in part.doors:
         cut = part.cuts[k]
         if id(cut.point) in ids and cross_section(closed, cut.point):
-            a, b = int(lut[part.room_of[cut.a]]), int(lut[part.room_of[cut.b]])
+            a, b = (int(lut[r]) for r in part.ends(cut))
             if a != b:
                 lo, hi = min(a, b), max(a, b)
                 lut[lut == hi] = lo
