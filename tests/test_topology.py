@@ -462,8 +462,13 @@ def test_merge_overlapping_rooms_joins_lanes_of_one_room_but_not_rooms_or_hubs()
         (1, 2), (1, 3), (5, 6)]
     # a share the crossing lane's box does not reach
     assert merge_overlapping_rooms(rooms, [(1, 3)], 0.2, min_share=1.0) == []
-    # a way through (doorways on two sides) is no lane off the room's lanes
+    # a way through (doorways on two sides, to the room beside, whose box only touches 1's) is
+    # no lane off the room's lanes
     assert merge_overlapping_rooms(rooms, [(1, 3), (3, 4)], 0.2) == []
+    # but a lane forking again further in, its branch inside the room's box, is one
+    forked = rooms.copy()
+    forked[25:30, 20:22] = 10
+    assert merge_overlapping_rooms(forked, [(1, 3), (3, 10)], 0.2) == [(1, 3)]
     # a corridor's piece below the room, 1.2 m wide, that the room's lanes reach 0.4 m into
     # through its door: most of the piece's box, but no deeper than a door
     piece = rooms.copy()

@@ -1475,8 +1475,10 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
     two rooms' lanes meet at most along a wall. Two regions *a*, *b* joined by a doorway of
     *doors* are one room when both boxes (pixel rows and columns spanned by their labels in
     *rooms*, which the cells' alignment with the walls keeps along them) are at most
-    *max_box_m2*, the smaller has no other doorway (a lane cut off where it forks is a leaf; a
-    piece with doorways on two sides is a way through, a corridor's piece), and their
+    *max_box_m2*, every other region the smaller's doorways lead to is a neighbour of the larger
+    or lies partly in its box (a lane cut off where it forks is a leaf, and where it forks again
+    its branches stay in the room's box; a piece with doorways on two sides, to regions apart, is
+    a way through, a corridor's piece), and their
     intersection is at least *min_share* of the smaller and, along each axis, *min_depth*
     metres or the whole of one box (a room's lanes reach a little way through its door into the
     box beyond; lanes of one room cross each other's boxes). Pairs are
@@ -1529,17 +1531,28 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
     def area(box: tuple[slice, slice]) -> float:
         return float((box[0].stop - box[0].start) * (box[1].stop - box[1].start)) * res * res
 
-    n_doors = Counter(x for a, b in doors if a != b and a > 0 and b > 0 for x in (a, b))
+    def meet(p: tuple[slice, slice] | None, q: tuple[slice, slice] | None) -> bool:
+        return p is not None and q is not None and all(
+            min(sp.stop, sq.stop) > max(sp.start, sq.start) for sp, sq in zip(p, q, strict=True))
+
+    beside: dict[int, set[int]] = {}
+    for a, b in doors:
+        if a != b and a > 0 and b > 0:
+            beside.setdefault(a, set()).add(b)
+            beside.setdefault(b, set()).add(a)
     pairs = nx.Graph()
     for a, b in doors:
         ba, bb = box_of(a), box_of(b)
         if a == b or ba is None or bb is None:
             continue
         size_a, size_b = area(ba), area(bb)
-        # the smaller must be a leaf: in the drift scenario's building, after a door closed, a
-        # corridor's piece (doorways at both ends) went into the room beside it; on the dev
-        # plans the test costs 0.003 / 0.001 mean best IoU
-        if n_doors[a if size_a <= size_b else b] > 1:
+        # the smaller's other doorways stay in the room: in the drift scenario's building, after a
+        # door closed, a corridor's piece (doorways to both rooms, whose boxes only touch) went
+        # into the room beside it without this test. Only leaves at all (as before 2026-12-25):
+        # mean best IoU -0.002 / -0.001 (seeds 1 / 2, four cell phases each), recall alike
+        minor, major = (a, b) if size_a <= size_b else (b, a)
+        if any(t not in beside[major] and not meet(box_of(t), box_of(major))
+               for t in beside[minor] - {major}):
             continue
         small = min(size_a, size_b)
         if max(size_a, size_b) >= max_box_m2 or small <= 0.0:
