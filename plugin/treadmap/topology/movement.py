@@ -1548,7 +1548,7 @@ def merge_overlapping_rooms(rooms: npt.NDArray[np.int32], doors: Sequence[tuple[
         size_a, size_b = area(ba), area(bb)
         # the smaller's other doorways stay in the room: in the drift scenario's building, after a
         # door closed, a corridor's piece (doorways to both rooms, whose boxes only touch) went
-        # into the room beside it without this test. Only leaves at all (as before 2026-12-25):
+        # into the room beside it without this test. Taking in leaves only (the rule before):
         # mean best IoU -0.002 / -0.001 (seeds 1 / 2, four cell phases each), recall alike
         minor, major = (a, b) if size_a <= size_b else (b, a)
         if any(t not in beside[major] and not meet(box_of(t), box_of(major))
