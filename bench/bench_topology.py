@@ -3,7 +3,10 @@
 A synthetic office floor (corridors, rows of 4 m × 5 m rooms with 0.9 m doors, tables in the
 meeting rooms) is turned into a Linkage Diagram with a vote on every edge between free cells
 (heavier along walking lines, a random share unlinked as the 60 % threshold leaves it), then
-``build_topology`` is timed end to end. Map mode is timed on the same floor as a 0.05 m image.
+``build_topology`` is timed end to end. The refresh combines the week at ``[linkage] phases``
+cell phases (:mod:`treadmap.topology.consensus`): ``build_consensus_topology`` is timed on the
+floor's diagrams at four phases (the cells sampled a quarter cell further along both axes
+each). Map mode is timed on the same floor as a 0.05 m image.
 """
 
 from __future__ import annotations
@@ -13,10 +16,11 @@ import time
 import numpy as np
 from scipy import ndimage as ndi
 
+from treadmap.config import LinkageSettings
 from treadmap.floorplan import FloorPlan
 from treadmap.linkage import threshold_cut
 from treadmap.model import Grid, LinkageDiagram
-from treadmap.topology import build_topology, segment_plan
+from treadmap.topology import build_consensus_topology, build_topology, segment_plan
 
 SIZE_M = 100.0
 CELL = 0.3
@@ -46,7 +50,7 @@ def office_floor(res: float) -> np.ndarray:
     return free
 
 
-def diagram(free_cells: np.ndarray, seed: int = 0) -> LinkageDiagram:
+def diagram(free_cells: np.ndarray, seed: int = 0, grid: Grid | None = None) -> LinkageDiagram:
     rng = np.random.default_rng(seed)
     ny, nx_ = free_cells.shape
     e = free_cells[:, :-1] & free_cells[:, 1:]
@@ -70,22 +74,28 @@ def diagram(free_cells: np.ndarray, seed: int = 0) -> LinkageDiagram:
     ix, iy, d, votes, persons = ix[first], iy[first], d[first], votes[first], persons[first]
     cut = threshold_cut(votes, 0.6)
     cj, ci = np.nonzero(free_cells)
-    return LinkageDiagram(grid=Grid(CELL), ix=ix, iy=iy, dir=d, votes=votes, persons=persons,
+    return LinkageDiagram(grid=grid or Grid(CELL), ix=ix, iy=iy, dir=d, votes=votes,
+                          persons=persons,
                           linked=votes >= cut, cell_ix=ci.astype(np.int32),
                           cell_iy=cj.astype(np.int32),
                           sightings=rng.poisson(50, len(ci)).astype(np.int64),
                           z_mean=np.full(len(ci), 1.2))
 
 
+def cells_of(walk: np.ndarray, shift_m: float = 0.0) -> np.ndarray:
+    """Cells (i, j), j up, of the 0.05 m floor *walk*, sampled at the cell centres of a grid
+    whose origin lies *shift_m* along both axes."""
+    n = int(round((SIZE_M - shift_m) / CELL)) - 1
+    at = ((np.arange(n) + 0.5) * CELL + shift_m) / 0.05
+    rows = walk.shape[0] - 1 - at.astype(int)
+    return walk[np.ix_(rows, at.astype(int))]
+
+
 def main() -> None:
     fine = office_floor(0.05)
-    n = int(round(SIZE_M / CELL))
-    # cell (i, j), j up: sample the plan at cell centres
-    rows = (fine.shape[0] - 1 - ((np.arange(n) + 0.5) * CELL / 0.05).astype(int))
-    cols = ((np.arange(n) + 0.5) * CELL / 0.05).astype(int)
     # people keep ~0.25 m from walls: the cells they visit lie in the eroded floor
     walk = ndi.distance_transform_edt(fine) * 0.05 >= 0.25
-    cells = walk[np.ix_(rows, cols)]
+    cells = cells_of(walk)
     ld = diagram(cells)
     print(f"floor {SIZE_M:.0f} m × {SIZE_M:.0f} m, {cells.sum()} free cells of {CELL} m, "
           f"{len(ld.ix)} voted edges, {int(ld.linked.sum())} linked")
@@ -97,6 +107,17 @@ def main() -> None:
         times.append(time.perf_counter() - t0)
     print(f"movement mode build_topology: best {min(times):.2f} s, median "
           f"{sorted(times)[1]:.2f} s (goal < 2 s) — {len(topo.regions)} regions, "
+          f"{len(topo.doorways)} doorways, {len(topo.objects)} objects")
+    lk = LinkageSettings()
+    lds = [diagram(cells_of(walk, k * CELL / lk.phases), seed=k, grid=lk.phase_grid(k))
+           for k in range(lk.phases)]
+    times = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        topo = build_consensus_topology(lds)
+        times.append(time.perf_counter() - t0)
+    print(f"movement mode at {lk.phases} cell phases (the refresh's default) "
+          f"build_consensus_topology: best {min(times):.2f} s — {len(topo.regions)} regions, "
           f"{len(topo.doorways)} doorways, {len(topo.objects)} objects")
     plan = FloorPlan(free=fine, resolution=0.05, name="bench")
     t0 = time.perf_counter()

@@ -21,7 +21,7 @@ Usage::
 
     .venv/bin/python tools/topoloop.py [--seed 1] [--plans office_a,lab_b_scan] [--jobs 2]
         [--worst N] [--routine model=sfm] [--sensor error_r95_m=0.15] [--turn 30 [--axes]]
-        [--shift S] [--phases N] [--json rows.json]
+        [--shift S] [--phases N [--separately]] [--json rows.json]
 
 ``--turn DEG`` asks whether the method depends on how the building lies in the positioning
 system's frame: the week's sightings are turned by *DEG* degrees (anticlockwise, and shifted
@@ -31,9 +31,11 @@ along the walls where it can tell their angle (``linkage.auto_angle``); ``--axes
 on the frame's axes, so that the walls run at *DEG* to the cells.
 
 Where the cell boundaries fall moves single plans' figures by up to 0.1 and the means by
-about 0.02 (README): ``--phases 4`` runs the week at four cell phases (the origin moved by 0,
-0.075, 0.15 and 0.225 m along both axes) and prints their means and the mean of those, the
-figure to judge a change on.
+about 0.02 (README), so the refresh combines the week's diagrams at ``[linkage] phases`` cell
+phases (the origin moved by 0, 0.075, 0.15 and 0.225 m along both axes) into the topology
+most of them agree on (:mod:`treadmap.topology.consensus`), and so does this tool (the
+diagrams of all phases cached together); ``--phases N --separately`` scores each phase alone
+instead and prints their means and the mean of those.
 
 Run ``make eval`` (or ``tools/evalchain.py --seed N --no-map``) once first: it simulates the
 weeks. To try a variant of the package without touching this checkout, put its ``plugin``
@@ -152,18 +154,19 @@ def _vote_code() -> str:
     return ec._sha(*(f"{p.relative_to(ec.ROOT)}:{ec._file_sha(p)}" for p in files))
 
 
-def diagram_of(plan: str, seed: int, turn: float = 0.0,
-               grid_angle: float = 0.0, shift: float = 0.0) -> tuple[Any, Any]:
-    """(LinkageDiagram, TopologySettings) of the plan's week (turned by *turn* degrees,
-    :func:`turned_sightings`; cells at *grid_angle*, ``linkage.angle_deg``; their origin moved
-    by *shift* metres along x and y), cached under eval-cache/ld."""
+def diagrams_of(plan: str, seed: int, turn: float = 0.0, grid_angle: float = 0.0,
+                shift: float = 0.0, phases: int = 1) -> tuple[list[Any], Any]:
+    """(LinkageDiagrams at cell phases 0 … *phases* − 1, TopologySettings) of the plan's week
+    (turned by *turn* degrees, :func:`turned_sightings`; cells at *grid_angle*,
+    ``linkage.angle_deg``; their origin moved by *shift* metres along x and y), as the
+    refresh builds them with ``[linkage] phases = phases``, cached under eval-cache/ld."""
     sight = sightings_of(plan, seed)
     if turn:
         sight = turned_sightings(sight, turn)
     parts = [ec._file_sha(sight), _vote_code()] + (
         [f"angle={grid_angle:g}", f"origin={TURN_SHIFT_M:g}"] if grid_angle else []) + (
         [] if OVERRIDES["auto_angle"] else ["axes"]) + (
-        [f"shift={shift!r}"] if shift else [])
+        [f"shift={shift!r}"] if shift else []) + [f"phases={phases}"]
     key = ec._sha(*parts)[:16]
     out = ec.CACHE / "ld" / f"{plan}-s{seed}-{key}.pkl"
     if out.exists():
@@ -176,7 +179,8 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0,
         # turned about where the turned week's origin went (TURN_SHIFT_M): --turn θ
         # --grid-angle θ then gives the unturned week's very cells, 300 further along
         env = {**os.environ, "TREADMAP_LINKAGE_ANGLE_DEG": f"{grid_angle!r}",
-               "TREADMAP_LINKAGE_AUTO_ANGLE": str(bool(OVERRIDES["auto_angle"])).lower()}
+               "TREADMAP_LINKAGE_AUTO_ANGLE": str(bool(OVERRIDES["auto_angle"])).lower(),
+               "TREADMAP_LINKAGE_PHASES": str(phases)}
         if grid_angle:
             env["TREADMAP_LINKAGE_ORIGIN_X"] = env["TREADMAP_LINKAGE_ORIGIN_Y"] = \
                 f"{TURN_SHIFT_M!r}"
@@ -189,12 +193,13 @@ def diagram_of(plan: str, seed: int, turn: float = 0.0,
                            capture_output=True, env=env)
         s = load_settings(None, state=state, env=env)
         window = select_window(s, until=None, epoch_days=None)
-        ld = window_diagram(s, window)  # as pipeline.build_epoch builds it
+        # as pipeline.build_epoch builds them
+        lds = [window_diagram(s, window, k) for k in range(phases)]
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".tmp")
-    tmp_out.write_bytes(pickle.dumps((ld, s.topology)))
+    tmp_out.write_bytes(pickle.dumps((lds, s.topology)))
     tmp_out.replace(out)
-    return ld, s.topology
+    return lds, s.topology
 
 
 def graded_rooms(truth: Any, sightings: Any) -> Any:
@@ -261,15 +266,17 @@ def losses(rooms: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
-def run_plan(args: tuple[str, int, float, float, float]) -> dict[str, Any]:
-    """Topology, export round trip and scores of one plan (a worker process)."""
-    plan, seed, turn, grid_angle, shift = args
+def run_plan(args: tuple[str, int, float, float, float, int, int | None]) -> dict[str, Any]:
+    """Topology, export round trip and scores of one plan (a worker process): the consensus
+    of its week at *phases* cell phases, as ``pipeline.build_epoch`` makes it, or (*only*)
+    that of phase *only* alone."""
+    plan, seed, turn, grid_angle, shift, phases, only = args
     from treadmap.evaluate import read_sightings_xy, score
     from treadmap.export import prediction_from_geojson, to_geojson
-    from treadmap.topology import build_topology
+    from treadmap.topology import build_consensus_topology
 
-    ld, settings = diagram_of(plan, seed, turn, grid_angle, shift)
-    topo = build_topology(ld, settings=settings)
+    lds, settings = diagrams_of(plan, seed, turn, grid_angle, shift, phases)
+    topo = build_consensus_topology(lds if only is None else [lds[only]], settings=settings)
     doc = json.loads(json.dumps(to_geojson(topo)))  # as the export file would hold it
     if turn:
         doc = turned_back(doc, turn)
@@ -344,9 +351,11 @@ def main(argv: list[str] | None = None) -> int:
                          "the figures depend on where the cell boundaries fall)")
     ap.add_argument("--worst", type=int, default=0,
                     help="list this many graded rooms with the lowest best IoU (one phase)")
-    ap.add_argument("--phases", type=int, default=1,
-                    help="run at this many cell phases (shifts k * cell / N, k = 0 .. N-1, "
-                         "added to --shift) and print each one's means and their mean")
+    ap.add_argument("--phases", type=int, default=0,
+                    help="cell phases (shifts k * cell / N, k = 0 .. N-1, added to --shift) "
+                         "combined as the refresh combines them (default: [linkage] phases)")
+    ap.add_argument("--separately", action="store_true",
+                    help="score each phase alone and print each one's means and their mean")
     a = ap.parse_args(argv)
     from treadmap.config import LinkageSettings
     from treadmap.simulate import Routine, SensorModel
@@ -355,14 +364,17 @@ def main(argv: list[str] | None = None) -> int:
     OVERRIDES["sensor"] = ec.parse_overrides(a.sensor, SensorModel)
     OVERRIDES["auto_angle"] = not a.axes
     plans = [p for p in a.plans.split(",") if p] or ec.dev_plans()
-    if a.phases < 1:
+    n_phases = a.phases or LinkageSettings().phases
+    if n_phases < 1:
         raise SystemExit("--phases must be at least 1")
     cell = LinkageSettings().cell  # the weeks' diagrams use the default cells
-    shifts = [round(a.shift + k * cell / a.phases, 6) for k in range(a.phases)]
+    shifts = [round(a.shift + k * cell / n_phases, 6) for k in range(n_phases)]
+    common = (a.seed, a.turn, a.grid_angle, a.shift, n_phases)
+    jobs = ([(p, *common, k) for k in range(n_phases) for p in plans] if a.separately
+            else [(p, *common, None) for p in plans])
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
-        by_phase = list(ex.map(run_plan, [(p, a.seed, a.turn, a.grid_angle, sh)
-                                          for sh in shifts for p in plans]))
-    if a.phases > 1:
+        by_phase = list(ex.map(run_plan, jobs))
+    if a.separately and n_phases > 1:
         means = []
         for k, sh in enumerate(shifts):
             part = by_phase[k * len(plans):(k + 1) * len(plans)]

@@ -14,6 +14,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 from collections.abc import Mapping
@@ -43,11 +44,35 @@ class LinkageSettings:
     ll: float = 0.4
     keep: float = 0.6
     epoch_days: int = 27
+    #: Cell phases: the votes are also cast on grids whose origin lies ``k / phases`` of a
+    #: cell further along both of the grid's axes (k = 1 … phases − 1), and an epoch keeps the
+    #: rooms and doorways most phases agree on (:mod:`treadmap.topology.consensus`): where the
+    #: cell boundaries fall moves single rooms as much as any change of method. 1: one grid.
+    phases: int = 4
 
     @property
     def grid(self) -> Grid:
         """The cell grid these settings describe."""
         return Grid(self.cell, self.origin_x, self.origin_y, self.angle_deg)
+
+    def phase_grid(self, k: int) -> Grid:
+        """The grid of cell phase *k* (0: :attr:`grid`): its origin moved ``k / phases`` of a
+        cell along both of the grid's axes.
+
+        >>> g = LinkageSettings(phases=4, angle_deg=90.0).phase_grid(2)
+        >>> round(g.ox, 6), round(g.oy, 6), g.angle_deg
+        (-0.15, 0.15, 90.0)
+        """
+        if self.phases < 1:
+            raise ConfigError(f"[linkage] phases: expected at least 1, got {self.phases}")
+        if not 0 <= k < self.phases:
+            raise ConfigError(f"cell phase {k} out of range 0..{self.phases - 1}")
+        if k == 0:
+            return self.grid
+        s = k * self.cell / self.phases
+        t = math.radians(self.angle_deg)
+        return Grid(self.cell, self.origin_x + (math.cos(t) - math.sin(t)) * s,
+                    self.origin_y + (math.sin(t) + math.cos(t)) * s, self.angle_deg)
 
 
 @dataclass
@@ -249,6 +274,8 @@ def load_settings(
             _apply(sections[sec], {key: value}, f"environment {name}")
     if state is not None:
         settings.state = Path(state)
+    if settings.linkage.phases < 1:
+        raise ConfigError(f"[linkage] phases: expected at least 1, got {settings.linkage.phases}")
     # the cells' angle a refresh pinned for this state (linkage.auto_angle)
     from treadmap.alignment import apply_pinned
 

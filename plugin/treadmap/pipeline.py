@@ -58,9 +58,10 @@ class RefreshResult:
     changes: list[Any] = field(default_factory=list)  # ChangeEvents this epoch confirmed
 
 
-def votes_dir(state_dir: Path, day: str) -> Path:
-    """Directory of one day's vote tables."""
-    return state_dir / "votes" / f"day={day}"
+def votes_dir(state_dir: Path, day: str, phase: int = 0) -> Path:
+    """Directory of one day's vote tables (cell *phase* k > 0: its ``phase=k`` subfolder)."""
+    base = state_dir / "votes" / f"day={day}"
+    return base / f"phase={phase}" if phase else base
 
 
 def _linkage_params(settings: Settings) -> dict[str, float]:
@@ -75,6 +76,8 @@ def _linkage_params(settings: Settings) -> dict[str, float]:
     }
     if lk.angle_deg:  # only when set, so the votes of sites that never set it stay current
         params["angle_deg"] = lk.angle_deg
+    if lk.phases != 1:
+        params["phases"] = lk.phases
     return params
 
 
@@ -113,18 +116,20 @@ def vote_days(settings: Settings) -> list[str]:
 
 def _votes_of_day(
     settings: Settings, day: str
-) -> tuple[Any, Any, dict[str, int], NoiseEstimate] | str:
-    """Vote tables and positioning noise of one archive day, or a problem message when its
-    file is unreadable."""
+) -> tuple[list[tuple[Any, Any]], dict[str, int], NoiseEstimate] | str:
+    """Vote tables (edges, cells) of one archive day at every cell phase and its positioning
+    noise, or a problem message when its file is unreadable."""
     from treadmap import linkage
 
     lk = settings.linkage
     source = ingest.day_file(settings.state, day)
     try:
         fp = _fingerprint(source)
-        edges, cells = linkage.day_votes(
-            source, grid=lk.grid, lt=lk.lt, ll=lk.ll, max_speed=None, single_thread=True
-        )
+        tables = [
+            linkage.day_votes(source, grid=lk.phase_grid(k), lt=lk.lt, ll=lk.ll,
+                              max_speed=None, single_thread=True)
+            for k in range(max(1, lk.phases))
+        ]
         noise = linkage.day_noise(source)
     except (InputError, ArchiveError, OSError) as exc:
         return f"{source}: skipped: {exc}"
@@ -132,7 +137,7 @@ def _votes_of_day(
         if damaged_file_error(exc):
             return f"{source}: unreadable day file, skipped: {exc}"
         raise
-    return edges, cells, fp, noise
+    return tables, fp, noise
 
 
 def damaged_file_error(exc: BaseException) -> bool:
@@ -163,11 +168,14 @@ def compute_daily_votes(
             if isinstance(res, str):
                 problems.append(res)
                 continue
-            edges, cells, fp, noise = res
+            tables, fp, noise = res
             out = votes_dir(settings.state, day)
-            out.mkdir(parents=True, exist_ok=True)
-            ingest._write_atomic_parquet(edges, out / "edges.parquet")
-            ingest._write_atomic_parquet(cells, out / "cells.parquet")
+            for k, (edges_k, cells_k) in enumerate(tables):
+                phase_out = votes_dir(settings.state, day, k)
+                phase_out.mkdir(parents=True, exist_ok=True)
+                ingest._write_atomic_parquet(edges_k, phase_out / "edges.parquet")
+                ingest._write_atomic_parquet(cells_k, phase_out / "cells.parquet")
+            edges, cells = tables[0]
             n = int(pc.sum(cells["sightings"]).as_py() or 0) if cells.num_rows else 0
             meta = {
                 "day": day,
@@ -233,15 +241,24 @@ def window_noise(settings: Settings, window: list[str]) -> float:
     return linkage.epoch_noise(days)
 
 
-def window_diagram(settings: Settings, window: list[str]) -> LinkageDiagram:
-    """The Linkage Diagram of *window*: its daily vote tables summed and thresholded, with the
-    days' positioning noise (:func:`window_noise`)."""
+def window_phases(settings: Settings, window: list[str]) -> list[int]:
+    """The cell phases (of ``[linkage] phases``) every day of *window* has vote tables for:
+    phase 0 always; days voted before more phases were asked for (and whose raw sightings
+    retention has since deleted) have fewer."""
+    return [k for k in range(max(1, settings.linkage.phases))
+            if k == 0 or all((votes_dir(settings.state, d, k) / "edges.parquet").is_file()
+                             for d in window)]
+
+
+def window_diagram(settings: Settings, window: list[str], phase: int = 0) -> LinkageDiagram:
+    """The Linkage Diagram of *window* (at cell *phase*): its daily vote tables summed and
+    thresholded, with the days' positioning noise (:func:`window_noise`)."""
     from treadmap import linkage
 
     ld = linkage.epoch_diagram(
-        [votes_dir(settings.state, d) / "edges.parquet" for d in window],
-        [votes_dir(settings.state, d) / "cells.parquet" for d in window],
-        grid=settings.linkage.grid,
+        [votes_dir(settings.state, d, phase) / "edges.parquet" for d in window],
+        [votes_dir(settings.state, d, phase) / "cells.parquet" for d in window],
+        grid=settings.linkage.phase_grid(phase),
         keep=settings.linkage.keep,
         min_persons=settings.privacy.min_persons,
     )
@@ -250,14 +267,17 @@ def window_diagram(settings: Settings, window: list[str]) -> LinkageDiagram:
 
 
 def build_epoch(settings: Settings, window: list[str]) -> Topology:
-    """Linkage Diagram of *window* (summed daily tables, thresholded) → topology.
+    """Linkage Diagrams of *window* (summed daily tables, thresholded) at each of its cell
+    phases (:func:`window_phases`) → the topology most of them agree on
+    (:func:`treadmap.topology.build_consensus_topology`).
 
     The topology's ``meta`` names its epoch (``epoch``, ``valid_from``, ``valid_to``, ``days``).
     """
     from treadmap import topology
 
-    ld = window_diagram(settings, window)
-    topo = topology.build_topology(ld, settings=settings.topology)
+    lds = [window_diagram(settings, window, k) for k in window_phases(settings, window)]
+    ld = lds[0]
+    topo = topology.build_consensus_topology(lds, settings=settings.topology)
     topo.meta.update(
         {
             "epoch": epoch_id(window[0], window[-1]),

@@ -9,6 +9,9 @@ build_topology(ld, *, settings=None) -> Topology
 analyse_diagram(ld, *, settings=None) -> TopologyResult
     The same, returning every intermediate product (raster, skeleton, graphs, critical points,
     partition) for figures and routes; ``result.topology`` is what :func:`build_topology` returns.
+build_consensus_topology(lds, *, settings=None) -> Topology
+    Movement mode on one week's diagrams at several cell phases, combined into what most of them
+    agree on (:mod:`.consensus`).
 segment_plan(plan, *, settings=None) -> Topology / analyse_plan(plan, ...) -> TopologyResult
     Map mode: the same stages on an occupancy-map image.
 shortest_cell_route(ld, start_xy, goal_xy) -> Route
@@ -23,8 +26,17 @@ products live on :class:`TopologyResult`. ``treadmap.topology.figures.render_top
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from shapely.affinity import translate
+
 from treadmap.config import TopologySettings
+from treadmap.errors import TopologyError
 from treadmap.model import LinkageDiagram, Topology
+from treadmap.topology.consensus import consensus_topology
 from treadmap.topology.linked import free_space_estimate, linked_space
 from treadmap.topology.mapmode import analyse_plan, plan_space, segment_plan
 from treadmap.topology.movement import movement_space
@@ -40,7 +52,9 @@ __all__ = [
     "analyse_diagram",
     "analyse_plan",
     "backbone_route",
+    "build_consensus_topology",
     "build_topology",
+    "consensus_topology",
     "free_space_estimate",
     "linked_space",
     "movement_space",
@@ -66,3 +80,45 @@ def analyse_diagram(ld: LinkageDiagram, *,
 def build_topology(ld: LinkageDiagram, *, settings: TopologySettings | None = None) -> Topology:
     """Rooms, doorways, objects and backbone from a thresholded Linkage Diagram (paper §5)."""
     return analyse_diagram(ld, settings=settings).topology
+
+
+def _shifted(topo: Topology, dx: float, dy: float) -> Topology:
+    """*topo* with every geometry moved by ``(dx, dy)`` metres."""
+    def move(g: Any) -> Any:
+        return translate(g, dx, dy)
+
+    return Topology(
+        regions=[replace(r, polygon=move(r.polygon)) for r in topo.regions],
+        doorways=[replace(d, line=move(d.line)) for d in topo.doorways],
+        objects=[replace(o, polygon=move(o.polygon)) for o in topo.objects],
+        waypoints=[replace(w, x=w.x + dx, y=w.y + dy) for w in topo.waypoints],
+        paths=[replace(p, coords=[(x + dx, y + dy) for x, y in p.coords]) for p in topo.paths],
+        meta=dict(topo.meta))
+
+
+def build_consensus_topology(lds: Sequence[LinkageDiagram], *,
+                             settings: TopologySettings | None = None) -> Topology:
+    """Rooms, doorways, objects and backbone from one week's diagrams at several cell phases
+    (the same cells' size and angle, their origins a fraction of a cell apart): each analysed
+    as :func:`build_topology` does, then combined by :func:`consensus_topology` in the first
+    diagram's grid frame, which also gives the objects and the backbone."""
+    if not lds:
+        raise TopologyError("consensus of cell phases: no Linkage Diagram given")
+    base = lds[0].grid
+    if any((ld.grid.cell, ld.grid.angle_deg) != (base.cell, base.angle_deg) for ld in lds):
+        raise TopologyError("consensus of cell phases: the diagrams' cells differ in size "
+                            "or angle (only their origins may differ)")
+    if len(lds) == 1:
+        return build_topology(lds[0], settings=settings)
+    t = np.radians(base.angle_deg)
+    phases = []
+    for ld in lds:
+        topo = analyse(movement_space(ld), settings=settings, mode="movement").topology
+        # a grid turns about its own origin, so two phases' grid frames differ by a shift:
+        # the origins' offset less that offset seen in the turned frame
+        ex, ey = ld.grid.ox - base.ox, ld.grid.oy - base.oy
+        dx = ex - (np.cos(t) * ex + np.sin(t) * ey)
+        dy = ey - (-np.sin(t) * ex + np.cos(t) * ey)
+        phases.append(_shifted(topo, -float(dx), -float(dy)) if dx or dy else topo)
+    res = settings.resolution if settings is not None else 0.05
+    return in_positioning_frame(consensus_topology(phases, resolution=res), base)
