@@ -19,8 +19,8 @@ using evidence accumulation*, IEEE TPAMI 27(6), 2005):
 4. a phase's doorway proposes a doorway between the consensus regions on its two sides;
    proposals of one pair within ``same_door_m`` are one opening, kept when two phases or more
    found it (else, so that no pair the phases connect falls apart, its best-supported one);
-   the base phase's doorway stands for the opening, its confidence scaled by the share of
-   phases that found it.
+   the proposal nearest the opening's centre stands for it, its confidence scaled by the
+   share of phases that found it.
 
 Objects, waypoints and backbone paths are the base phase's, their regions looked up on the
 consensus raster. The inputs must lie in one frame (the base phase's grid frame; see
@@ -285,10 +285,11 @@ def _doorways(phases: Sequence[Topology], pieces: npt.NDArray[np.int32], frame: 
         if not kept:  # the pair stays joined: its best-supported proposal
             kept = [groups[int(np.argmax([len(g) for g in groups]))]]
         for g in kept:
-            first = min(p for p, _ in g)
             cx = float(np.mean([d.midpoint[0] for _, d in g]))
             cy = float(np.mean([d.midpoint[1] for _, d in g]))
-            rep = min((d for p, d in g if p == first),
+            # the proposal nearest the opening's centre, of any phase: the phases place one
+            # door a cell apart (the base's own was 0.01 F1 worse on the dev weeks)
+            rep = min((d for _, d in g),
                       key=lambda d: (np.hypot(d.midpoint[0] - cx, d.midpoint[1] - cy), d.id))
             share = sum(max(d.confidence for q, d in g if q == p)
                         for p in {p for p, _ in g}) / n
