@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pytest
 import shapely
@@ -195,3 +196,20 @@ def test_phases_below_one_are_a_clear_error(corridor_week: pa.Table, tmp_path: P
     with pytest.raises(ConfigError, match=r"\[linkage\] phases: expected at least 1, got 0"):
         pipeline.compute_daily_votes(s)
     assert pipeline.vote_days(s) == []
+
+
+def test_scanline_fill_takes_the_pixels_whose_centre_is_inside() -> None:
+    from shapely.geometry import MultiPolygon, Polygon
+
+    from treadmap.topology.consensus import _fill, _Frame
+
+    ring = Polygon([(0.3, 0.2), (5.1, 0.9), (4.2, 4.7), (1.0, 3.3)],
+                   holes=[[(1.5, 1.5), (3.0, 1.6), (2.2, 3.0)]])
+    geom = MultiPolygon([ring, box(6.0, 0.5, 8.0, 2.0)])
+    frame = _Frame(x0=0.0125, y0=-0.0125, res=0.05, shape=(110, 180))
+    out = np.zeros(frame.shape, dtype=np.int32)
+    _fill(out, geom, 7, frame)
+    jj, ii = np.mgrid[0:frame.shape[0], 0:frame.shape[1]]
+    inside = shapely.contains_xy(geom, frame.x0 + (ii + 0.5) * 0.05, frame.y0 + (jj + 0.5) * 0.05)
+    assert (out == 7).sum() > 5000 and np.array_equal(out == 7, inside)
+    assert set(np.unique(out)) == {0, 7}

@@ -36,7 +36,6 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage as ndi
 from shapely.geometry import MultiPolygon, Polygon
-from skimage.draw import polygon as draw_polygon
 from skimage.measure import label as label_pieces
 
 from treadmap.errors import TopologyError
@@ -86,23 +85,42 @@ def _frame(phases: Sequence[Topology], res: float) -> _Frame:
 
 def _fill(out: npt.NDArray[np.int32], geom: Polygon | MultiPolygon, value: int,
           frame: _Frame) -> None:
-    """Set the pixels of *out* whose centre lies in *geom* to *value* (holes excluded)."""
+    """Set the pixels of *out* whose centre lies in *geom* to *value* (holes excluded).
+
+    A scanline fill by the even-odd rule: every pixel row's centre line crosses the rings'
+    edges at points that, sorted, pair into the runs inside the polygon (a hole's edges end
+    and restart a run), so each part costs one vectorised pass over rows × edges.
+    """
     parts = geom.geoms if isinstance(geom, MultiPolygon) else [geom]
+    res = frame.res
     for part in parts:
         if part.is_empty:
             continue
-
-        def pix(ring: object) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-            xy = np.asarray(ring.coords)  # type: ignore[attr-defined]
-            return ((xy[:, 1] - frame.y0) / frame.res - 0.5,
-                    (xy[:, 0] - frame.x0) / frame.res - 0.5)
-
-        rr, cc = draw_polygon(*pix(part.exterior), shape=frame.shape)
-        out[rr, cc] = value
-        for hole in part.interiors:
-            hr, hc = draw_polygon(*pix(hole), shape=frame.shape)
-            inside = out[hr, hc] == value
-            out[hr[inside], hc[inside]] = 0
+        rings = [np.asarray(r.coords) for r in (part.exterior, *part.interiors)]
+        a = np.concatenate([r[:-1] for r in rings])
+        b = np.concatenate([r[1:] for r in rings])
+        minx, miny, maxx, maxy = part.bounds
+        j0 = max(0, int(np.ceil((miny - frame.y0) / res - 0.5)))
+        j1 = min(frame.shape[0] - 1, int(np.floor((maxy - frame.y0) / res - 0.5)))
+        i0 = max(0, int(np.ceil((minx - frame.x0) / res - 0.5)))
+        i1 = min(frame.shape[1], int(np.floor((maxx - frame.x0) / res - 0.5)) + 1)
+        if j1 < j0 or i1 <= i0:
+            continue
+        yc = frame.y0 + (np.arange(j0, j1 + 1) + 0.5) * res
+        lo, hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+        row, edge = np.nonzero((lo[None, :] <= yc[:, None]) & (yc[:, None] < hi[None, :]))
+        t = (yc[row] - a[edge, 1]) / (b[edge, 1] - a[edge, 1])
+        xc = a[edge, 0] + t * (b[edge, 0] - a[edge, 0])
+        order = np.lexsort((xc, row))
+        row, xc = row[order], xc[order]
+        # pixel columns whose centre lies in [start, end) of each run
+        first = np.clip(np.ceil((xc[0::2] - frame.x0) / res - 0.5).astype(np.int64), i0, i1)
+        last = np.clip(np.ceil((xc[1::2] - frame.x0) / res - 0.5).astype(np.int64), i0, i1)
+        delta = np.zeros((j1 - j0 + 1, i1 - i0 + 1), dtype=np.int32)
+        np.add.at(delta, (row[0::2], first - i0), 1)
+        np.add.at(delta, (row[0::2], last - i0), -1)
+        inside = np.cumsum(delta, axis=1)[:, :-1] > 0
+        out[j0:j1 + 1, i0:i1][inside] = value
 
 
 def phase_labels(phases: Sequence[Topology], frame: _Frame) -> npt.NDArray[np.int32]:
@@ -140,7 +158,17 @@ def consensus_labels(labels: npt.NDArray[np.int32]) -> npt.NDArray[np.int32]:
     n = labels.shape[0]
     support = (labels > 0).all(axis=0)
     tuples = labels[:, support].T
-    atoms, inverse, counts = np.unique(tuples, axis=0, return_inverse=True, return_counts=True)
+    # one integer per label tuple (mixed radix) sorts far faster than rows of a 2-D array
+    radix = tuples.max(axis=0).astype(np.int64) + 1 if len(tuples) else np.ones(n, np.int64)
+    if float(np.prod(radix.astype(np.float64))) < 2.0 ** 62:
+        weights = np.concatenate([[1], np.cumprod(radix[::-1])[:-1]])[::-1]
+        keys_1d = tuples.astype(np.int64) @ weights
+        _, first, inverse, counts = np.unique(keys_1d, return_index=True, return_inverse=True,
+                                              return_counts=True)
+        atoms = tuples[first]
+    else:
+        atoms, inverse, counts = np.unique(tuples, axis=0, return_inverse=True,
+                                           return_counts=True)
     order = np.argsort(-counts, kind="stable")  # largest first, ties by label tuple
     keys = np.zeros((0, n), dtype=np.int32)
     cluster_of = np.zeros(len(atoms), dtype=np.int32)
