@@ -243,9 +243,23 @@ def run_votes(root: Path) -> dict[str, float]:
     dt = time.perf_counter() - t0
     cpu = _cpu() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # the refresh votes every day at [linkage] phases grids, from one scan per day
+    # (pipeline.compute_daily_votes: two days side by side)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from treadmap.config import LinkageSettings
+
+    lk = LinkageSettings()
+    grids = [lk.phase_grid(k) for k in range(lk.phases)]
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(lambda f: linkage.day_votes_on_grids(f, grids=grids, lt=LT, ll=LL,
+                                                           single_thread=True), files))
+    dt_phases = time.perf_counter() - t0
     return {"rows": rows, "seconds": dt, "rate": rows / dt, "rss_mb": rss / 1024,
             "rss_before_mb": rss_before / 1024, "warm_s": warm, "days": len(files),
-            "edges": edges, "cpu_s": cpu, "load": os.getloadavg()[0]}
+            "edges": edges, "cpu_s": cpu, "load": os.getloadavg()[0],
+            "phases": len(grids), "phases_seconds": dt_phases, "phases_rate": rows / dt_phases}
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,6 +420,9 @@ def main() -> None:
               f"CPU-second (x2 cores = {2 * r['rows'] / r['cpu_s'] / 1e6:.1f} M/s with the machine "
               f"to itself); load average during the run {r['load']:.1f}; numba cache load "
               f"{r['warm_s']:.1f} s not timed", flush=True)
+        print(f"  the refresh's votes at its {r['phases']} cell phases (one scan per day, a "
+              f"kernel pass per grid): {r['phases_seconds']:.2f} s = "
+              f"{r['phases_rate'] / 1e6:.1f} M sightings/s", flush=True)
     baselines(generate(SIZES[0], CACHE / f"rows={SIZES[0]}"))
 
 

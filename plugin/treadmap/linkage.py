@@ -785,8 +785,18 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
         ``edges``: ix int32, iy int32, dir int8 (0 = E, 1 = N), votes, persons, pmask (int64);
         ``cells``: ix, iy, sightings, z_sum, z_count.
     """
-    _check_params(grid, ll, max_speed)
-    acc = VoteAccumulator(grid=grid, lt=lt, ll=ll)
+    return day_votes_on_grids(path, grids=[grid], lt=lt, ll=ll, max_speed=max_speed,
+                              single_thread=single_thread)[0]
+
+
+def day_votes_on_grids(path: Path, *, grids: Sequence[Grid], lt: float, ll: float,
+                       max_speed: float | None = None,
+                       single_thread: bool = False) -> list[tuple[pa.Table, pa.Table]]:
+    """:func:`day_votes` of one day file on each of *grids* (the refresh's cell phases), from
+    one scan of the file: each record batch is fed to one accumulator per grid."""
+    for grid in grids:
+        _check_params(grid, ll, max_speed)
+    accs = [VoteAccumulator(grid=grid, lt=lt, ll=ll) for grid in grids]
     if not Path(path).is_file():
         raise InputError(f"{path}: archive day file not found")
     con = _connect()
@@ -794,11 +804,13 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
         con.execute("SET threads = 1")
     try:
         if max_speed is None:
-            for batch in _stream(con, sql("linkage_day_scan"), {"path": str(path)}):
-                acc.feed(batch)
+            batches: Iterable[pa.RecordBatch] = _stream(con, sql("linkage_day_scan"),
+                                                        {"path": str(path)})
         else:
             day = _arrow(con, sql("linkage_day_scan"), {"path": str(path)})
-            for batch in drop_speed_outliers(day, max_speed=max_speed).to_batches(BATCH_ROWS):
+            batches = drop_speed_outliers(day, max_speed=max_speed).to_batches(BATCH_ROWS)
+        for batch in batches:
+            for acc in accs:
                 acc.feed(batch)
     except duckdb.Error as exc:
         raise InputError(f"{path}: cannot read archive day file: {exc}") from None
@@ -806,7 +818,7 @@ def day_votes(path: Path, *, grid: Grid, lt: float, ll: float,
         raise InputError(f"{path}: {exc}") from None
     finally:
         con.close()
-    return acc.tables()
+    return [acc.tables() for acc in accs]
 
 
 def days_votes(paths: Sequence[Path], *, grid: Grid, lt: float, ll: float,

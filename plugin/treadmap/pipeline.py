@@ -125,11 +125,9 @@ def _votes_of_day(
     source = ingest.day_file(settings.state, day)
     try:
         fp = _fingerprint(source)
-        tables = [
-            linkage.day_votes(source, grid=lk.phase_grid(k), lt=lk.lt, ll=lk.ll,
-                              max_speed=None, single_thread=True)
-            for k in range(max(1, lk.phases))
-        ]
+        tables = linkage.day_votes_on_grids(
+            source, grids=[lk.phase_grid(k) for k in range(max(1, lk.phases))], lt=lk.lt,
+            ll=lk.ll, max_speed=None, single_thread=True)
         noise = linkage.day_noise(source)
     except (InputError, ArchiveError, OSError) as exc:
         return f"{source}: skipped: {exc}"
