@@ -213,3 +213,15 @@ def test_scanline_fill_takes_the_pixels_whose_centre_is_inside() -> None:
     inside = shapely.contains_xy(geom, frame.x0 + (ii + 0.5) * 0.05, frame.y0 + (jj + 0.5) * 0.05)
     assert (out == 7).sum() > 5000 and np.array_equal(out == 7, inside)
     assert set(np.unique(out)) == {0, 7}
+
+
+def test_a_tie_goes_the_base_phases_way() -> None:
+    # two phases (the base among them) put the wall at 4.5 m, two at 4.0 m: the strip between
+    # follows the base phase rather than becoming a region of its own
+    phases = [_phase([4.5], [(0, 2.0)]), _phase([4.5], [(0, 2.0)], tag="b"),
+              _phase([4.0], [(0, 2.0)], tag="c"), _phase([4.0], [(0, 2.0)], tag="d")]
+    topo = consensus_topology(phases)
+    assert sorted(round(r.area_m2) for r in topo.regions) == [18, 30]
+    # with the base on the other side, the strip goes the other way
+    topo = consensus_topology(phases[2:] + phases[:2])
+    assert sorted(round(r.area_m2) for r in topo.regions) == [16, 32]
