@@ -83,9 +83,11 @@ def test_render_cli_input_and_archive(tmp_path: Path) -> None:
     res = runner.invoke(app, ["render", "--input", str(src), "--out", str(tmp_path / "f"),
                               "--lls", "0,0.2,0.4"], catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    # by default the topology stage's Figures 9-12 come too
+    # by default the topology stage's Figures 9-12 come too, and the rooms and doorways the
+    # four cell phases agree on (what refresh stores)
     assert sorted(p.name for p in (tmp_path / "f").glob("*.png")) == [
-        "fig09_skeleton.png", "fig10_backbone.png", "fig11_regions.png", "fig12_objects.png",
+        "fig09_skeleton.png", "fig10_backbone.png", "fig11_consensus.png", "fig11_regions.png",
+        "fig12_objects.png",
         "fig4a_occupancy_linear.png", "fig4b_occupancy_log.png", "fig6_max_vote_vs_ll.png",
         "fig8_linkage_diagram.png"]
     # the archive's current epoch: one day file in the archive layout, votes computed on the fly

@@ -173,7 +173,8 @@ def _frame_note(ld: LinkageDiagram) -> str:
 
 def render(ld: LinkageDiagram, out_dir: Path | str, *,
            curve: Sequence[tuple[float, int]] | None = None, settle: float | None = None,
-           lt: float | None = None, topology: Any = None) -> list[Path]:
+           lt: float | None = None, topology: Any = None,
+           consensus: Any = None) -> list[Path]:
     """Write every figure of this stage into *out_dir*; return the paths written.
 
     Parameters
@@ -188,6 +189,9 @@ def render(ld: LinkageDiagram, out_dir: Path | str, *,
     topology : optional
         **Topology hook**: when given and ``treadmap.topology.figures`` exists, its
         ``render_topology(topology, out_dir, ld=ld)`` writes Figures 9–12 into the same folder.
+    consensus : Topology, optional
+        The rooms and doorways the cell phases agree on (what ``refresh`` stores), drawn over
+        Figure 11's raster as one more figure.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,5 +205,6 @@ def render(ld: LinkageDiagram, out_dir: Path | str, *,
         except ImportError:
             figures = None
         if figures is not None and hasattr(figures, "render_topology"):
-            paths.extend(Path(p) for p in figures.render_topology(topology, out, ld=ld))
+            paths.extend(Path(p) for p in figures.render_topology(topology, out, ld=ld,
+                                                                   consensus=consensus))
     return paths

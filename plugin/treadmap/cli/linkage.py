@@ -259,9 +259,11 @@ def _walls_angle(table: Any, settings: Settings, grid: Grid, lt: float,
     return round(turned, 1) + 0.0, there, along, at_heading
 
 
-def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], str]:
+def _archive_diagram(settings: Settings, *, phases: int = 1
+                     ) -> tuple[list[LinkageDiagram], list[Path], str]:
     """The current epoch of the archive: daily votes of each day in the window, summed, with
-    the days' positioning noise (as ``refresh`` gives its topology)."""
+    the days' positioning noise (as ``refresh`` gives its topology), at cell phases 0 …
+    *phases* − 1 (``[linkage] phases``; the first is the configured grid's)."""
     from treadmap import ingest, pipeline
     from treadmap.linkage import NoiseEstimate, day_noise, epoch_noise, window_of_days
 
@@ -271,30 +273,37 @@ def _archive_diagram(settings: Settings) -> tuple[LinkageDiagram, list[Path], st
     if not window:
         raise InputError(f"no archived sightings under {settings.state}; run `treadmap ingest` "
                          "first, or pass --input FILE")
-    sources: list[Path | tuple[Path, Path]] = []
+    lds: list[LinkageDiagram] = []
     day_files: list[Path] = []
-    noises: list[NoiseEstimate | None] = []
-    for day in window:
-        vdir = pipeline.votes_dir(settings.state, day)
-        src = ingest.day_file(settings.state, day)
-        if src.is_file():  # voted again with the current settings (fast, always consistent)
-            sources.append(src)
-            day_files.append(src)
-            noises.append(day_noise(src))
-        elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
-            sources.append((vdir / "edges.parquet", vdir / "cells.parquet"))
-            noises.append(pipeline.day_meta_noise(settings, day))
-    with _progress() as bar:
-        task = bar.add_task("daily votes", total=len(sources))
-        ld = window_of_days(sources, grid=lk.grid, lt=lk.lt, ll=lk.ll, keep=lk.keep,
-                            min_persons=settings.privacy.min_persons,
-                            advance=lambda: bar.advance(task))
-    ld.noise_m = epoch_noise([n for n in noises if n is not None])
-    return ld, day_files, f"{window[0]}..{window[-1]}"
+    for k in range(phases):
+        sources: list[Path | tuple[Path, Path]] = []
+        noises: list[NoiseEstimate | None] = []
+        for day in window:
+            vdir = pipeline.votes_dir(settings.state, day, k)
+            src = ingest.day_file(settings.state, day)
+            if src.is_file():  # voted again with the current settings (fast, always consistent)
+                sources.append(src)
+                if k == 0:
+                    day_files.append(src)
+                    noises.append(day_noise(src))
+            elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
+                sources.append((vdir / "edges.parquet", vdir / "cells.parquet"))
+                noises.append(pipeline.day_meta_noise(settings, day))
+        if k > 0 and len(sources) < len(window):
+            break  # a retired day without this phase's votes: the phases it has (as refresh)
+        with _progress() as bar:
+            task = bar.add_task("daily votes" if k == 0 else f"daily votes, cell phase {k}",
+                                total=len(sources))
+            ld = window_of_days(sources, grid=lk.phase_grid(k), lt=lk.lt, ll=lk.ll,
+                                keep=lk.keep, min_persons=settings.privacy.min_persons,
+                                advance=lambda t=task: bar.advance(t))
+        ld.noise_m = lds[0].noise_m if lds else epoch_noise([n for n in noises if n is not None])
+        lds.append(ld)
+    return lds, day_files, f"{window[0]}..{window[-1]}"
 
 
-def _file_diagram(input_file: Path, settings: Settings, lls: list[float]
-                  ) -> tuple[LinkageDiagram, list[tuple[float, int]], str]:
+def _file_diagram(input_file: Path, settings: Settings, lls: list[float], *, phases: int = 1
+                  ) -> tuple[list[LinkageDiagram], list[tuple[float, int]], str]:
     """The nightly job's diagram of one sightings file, and its Figure 6 sweep.
 
     The file is archived into a scratch state directory with *settings*' ingest rules
@@ -319,9 +328,9 @@ def _file_diagram(input_file: Path, settings: Settings, lls: list[float]
                       highlight=False)
         if report.accepted == 0:
             raise InputError(f"{input_file}: no valid sightings")
-        ld, day_files, window = _archive_diagram(scratch)
+        lds, day_files, window = _archive_diagram(scratch, phases=phases)
         curve = _archive_sweep(day_files, lls, scratch) if lls and day_files else []
-    return ld, curve, f"{input_file} (days {window})"
+    return lds, curve, f"{input_file} (days {window})"
 
 
 def _archive_sweep(day_files: list[Path], lls: list[float], settings: Settings
@@ -384,24 +393,30 @@ def render(
     lk = settings.linkage
     values = _lls(lls) if lls.strip() else []
     curve: list[tuple[float, int]] = []
+    phases = max(1, lk.phases) if with_topology else 1
     if input_file is not None:
-        ld, curve, source = _file_diagram(input_file, settings, values)
+        lds, curve, source = _file_diagram(input_file, settings, values, phases=phases)
     else:
-        ld, day_files, source = _archive_diagram(settings)
+        lds, day_files, source = _archive_diagram(settings, phases=phases)
         if values and day_files:
             curve = _archive_sweep(day_files, values, settings)
+    ld = lds[0]
     settle = settle_ll(curve) if curve else None
     topo: Any = None
+    consensus: Any = None
     if with_topology:
         from treadmap.errors import TopologyError
 
         try:
-            from treadmap.topology import analyse_diagram
+            from treadmap.topology import analyse_diagram, build_consensus_topology
 
             topo = analyse_diagram(ld, settings=settings.topology)
+            if len(lds) > 1:  # what refresh stores: the rooms the cell phases agree on
+                consensus = build_consensus_topology(lds, settings=settings.topology)
         except (ImportError, TopologyError) as exc:
             err.print(f"topology figures skipped: {exc}", highlight=False)
-    paths = rendering.render(ld, out, curve=curve or None, settle=settle, lt=lk.lt, topology=topo)
+    paths = rendering.render(ld, out, curve=curve or None, settle=settle, lt=lk.lt, topology=topo,
+                             consensus=consensus)
     console.print(f"figures of {source}:", highlight=False)
     for p in paths:
         console.print(f"  {p}", highlight=False)

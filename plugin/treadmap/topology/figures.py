@@ -4,7 +4,9 @@ doorway candidates, objects.
 :func:`render_topology` takes a :class:`~treadmap.topology.pipeline.TopologyResult` (or a
 :class:`~treadmap.model.Topology` plus the ``ld=`` or ``plan=`` it came from, to recompute the
 raster products) and writes ``fig09_skeleton.png``, ``fig10_backbone.png``,
-``fig11_regions.png`` and ``fig12_objects.png`` into *out_dir*.
+``fig11_regions.png`` and ``fig12_objects.png`` into *out_dir*; given the topology the
+refresh stores (the consensus of the cell phases, :mod:`treadmap.topology.consensus`), also
+``fig11_consensus.png``: its rooms and doorways over the same raster.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from treadmap.topology.critical import line_pixels  # noqa: E402
 from treadmap.topology.pipeline import TopologyResult  # noqa: E402
 
 FIGURES = ("fig09_skeleton.png", "fig10_backbone.png", "fig11_regions.png", "fig12_objects.png")
+CONSENSUS_FIGURE = "fig11_consensus.png"
 
 
 def _extent(res: TopologyResult) -> tuple[float, float, float, float]:
@@ -64,7 +67,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 def render_topology(
     topology: TopologyResult | Topology, out_dir: Path | str, *, ld: LinkageDiagram | None = None,
-    plan: FloorPlan | None = None, prefix: str = "",
+    plan: FloorPlan | None = None, prefix: str = "", consensus: Topology | None = None,
 ) -> list[Path]:
     """Write Figures 9–12 as PNGs into *out_dir*; return the paths written.
 
@@ -78,6 +81,9 @@ def render_topology(
         Source of a plain :class:`Topology`.
     prefix : str, keyword-only
         Prepended to every file name.
+    consensus : Topology, keyword-only
+        In the positioning frame, as stored: drawn as :data:`CONSENSUS_FIGURE` (turned onto
+        the raster's axes when the cells lie at an angle).
     """
     if isinstance(topology, TopologyResult):
         res = topology
@@ -138,4 +144,35 @@ def render_topology(
         x, y = _xy(res, d["pixels"])
         ax.plot(x, y, "-", color="tab:blue", lw=0.5)
     paths.append(_save(fig, out / f"{prefix}{FIGURES[3]}"))
+    if consensus is not None:
+        paths.append(_render_consensus(res, consensus, out / f"{prefix}{CONSENSUS_FIGURE}"))
     return paths
+
+
+def _render_consensus(res: TopologyResult, topo: Topology, path: Path) -> Path:
+    """The consensus regions (filled) and doorways (red) over *res*'s raster."""
+    from shapely.affinity import rotate
+
+    def onto_raster(g: Any) -> Any:
+        grid = res.grid
+        if grid is None or not grid.angle_deg:
+            return g
+        return rotate(g, -grid.angle_deg, origin=(grid.ox, grid.oy))
+
+    phases = topo.meta.get("phases", 1)
+    fig, ax = _base(res, f"Fig. 11 — rooms and doorways the {phases} cell phases agree on "
+                         "(as stored)")
+    rng = np.random.default_rng(11)
+    for region in topo.regions:
+        geom = onto_raster(region.polygon)
+        colour = rng.uniform(0.35, 0.95, size=3)
+        for part in getattr(geom, "geoms", [geom]):
+            x, y = part.exterior.coords.xy
+            ax.fill(x, y, color=colour, alpha=0.85, lw=0)
+            for hole in part.interiors:
+                hx, hy = hole.coords.xy
+                ax.fill(hx, hy, color="0.93", lw=0)
+    for door in topo.doorways:
+        x, y = onto_raster(door.line).coords.xy
+        ax.plot(x, y, "-", color="red", lw=1.5)
+    return _save(fig, path)
