@@ -187,10 +187,25 @@ def test_render_diagram_carries_the_noise_refresh_gives_its_topology(settings,
     window = ["2026-03-02", "2026-03-03"]
     nightly = pipeline.window_diagram(settings, window).noise_m
     assert nightly == pytest.approx(pipeline.window_noise(settings, window)) and nightly > 0.05
-    assert _archive_diagram(settings)[0].noise_m == pytest.approx(nightly)
+    assert _archive_diagram(settings)[0][0].noise_m == pytest.approx(nightly)
+
+    def same_as_refresh() -> None:  # render's diagrams at each cell phase are refresh's
+        lds = _archive_diagram(settings, phases=settings.linkage.phases)[0]
+        assert len(lds) == settings.linkage.phases == 4
+        for k, ld in enumerate(lds):
+            ref = pipeline.window_diagram(settings, window, k)
+            assert ld.grid == ref.grid == settings.linkage.phase_grid(k)
+            assert sorted(zip(ld.ix[ld.linked], ld.iy[ld.linked], ld.dir[ld.linked],
+                              strict=True)) == \
+                sorted(zip(ref.ix[ref.linked], ref.iy[ref.linked], ref.dir[ref.linked],
+                           strict=True))
+            assert ld.noise_m == pytest.approx(nightly)
+
+    same_as_refresh()
     # with one raw day retired, render reads that day's estimate from its vote metadata
     day_file(settings.state, "2026-03-02").unlink()
-    assert _archive_diagram(settings)[0].noise_m == pytest.approx(nightly)
+    assert _archive_diagram(settings)[0][0].noise_m == pytest.approx(nightly)
+    same_as_refresh()
 
 
 def test_cells_laid_along_a_building_that_lies_askew_in_the_frame(demo_sightings,
