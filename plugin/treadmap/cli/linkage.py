@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -296,7 +297,7 @@ def _archive_diagram(settings: Settings, *, phases: int = 1
                                 total=len(sources))
             ld = window_of_days(sources, grid=lk.phase_grid(k), lt=lk.lt, ll=lk.ll,
                                 keep=lk.keep, min_persons=settings.privacy.min_persons,
-                                advance=lambda t=task: bar.advance(t))
+                                advance=functools.partial(bar.advance, task))
         ld.noise_m = lds[0].noise_m if lds else epoch_noise([n for n in noises if n is not None])
         lds.append(ld)
     return lds, day_files, f"{window[0]}..{window[-1]}"
