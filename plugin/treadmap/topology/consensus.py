@@ -393,10 +393,19 @@ def consensus_topology(phases: Sequence[Topology], *, resolution: float = 0.05,
         k = int(pieces[px]) if px is not None else 0
         return ids[k - 1] if k > 0 else None
 
+    # an object lies in a hole of linked space: its region is the consensus region that most
+    # of the base phase's region holding it became
+    m = len(base.regions) + 1
+    inside = pieces > 0
+    inter = np.bincount(labels[0][inside].astype(np.int64) * (len(ids) + 1) + pieces[inside],
+                        minlength=m * (len(ids) + 1)).reshape(m, len(ids) + 1)
+    became = {r.id: ids[int(np.argmax(inter[k, 1:]))]
+              for k, r in enumerate(base.regions, start=1) if inter[k, 1:].any()}
     objects: list[SpaceObject] = []
     for o in base.objects:
         c = o.polygon.representative_point()
-        objects.append(replace(o, region=region_at(c.x, c.y)))
+        region = became.get(o.region) if o.region is not None else None
+        objects.append(replace(o, region=region or region_at(c.x, c.y)))
     waypoints: list[Waypoint] = [replace(w, region=region_at(w.x, w.y)) for w in base.waypoints]
     # the skeleton's paths; the base's crossings through its own doorways are made anew
     paths = list(base.paths[: int(base.meta.get("backbone_edges", len(base.paths)))])
