@@ -12,6 +12,7 @@ each). Map mode is timed on the same floor as a 0.05 m image.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy import ndimage as ndi
@@ -19,7 +20,7 @@ from scipy import ndimage as ndi
 from treadmap.config import LinkageSettings
 from treadmap.floorplan import FloorPlan
 from treadmap.linkage import threshold_cut
-from treadmap.model import Grid, LinkageDiagram
+from treadmap.model import Grid, LinkageDiagram, Topology
 from treadmap.topology import build_consensus_topology, build_topology, segment_plan
 
 SIZE_M = 100.0
@@ -91,6 +92,16 @@ def cells_of(walk: np.ndarray, shift_m: float = 0.0) -> np.ndarray:
     return walk[np.ix_(rows, at.astype(int))]
 
 
+def timed(run: Callable[[], Topology], *, runs: int) -> tuple[list[float], Topology]:
+    """Wall times (s) of *runs* calls of *run*, and the last call's topology."""
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        topo = run()
+        times.append(time.perf_counter() - t0)
+    return times, topo
+
+
 def main() -> None:
     fine = office_floor(0.05)
     # people keep ~0.25 m from walls: the cells they visit lie in the eroded floor
@@ -100,22 +111,14 @@ def main() -> None:
     print(f"floor {SIZE_M:.0f} m × {SIZE_M:.0f} m, {cells.sum()} free cells of {CELL} m, "
           f"{len(ld.ix)} voted edges, {int(ld.linked.sum())} linked")
     build_topology(ld)  # warm-up (imports, caches)
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        topo = build_topology(ld)
-        times.append(time.perf_counter() - t0)
+    times, topo = timed(lambda: build_topology(ld), runs=3)
     print(f"movement mode build_topology: best {min(times):.2f} s, median "
           f"{sorted(times)[1]:.2f} s (goal < 2 s) — {len(topo.regions)} regions, "
           f"{len(topo.doorways)} doorways, {len(topo.objects)} objects")
     lk = LinkageSettings()
     lds = [diagram(cells_of(walk, k * CELL / lk.phases), seed=k, grid=lk.phase_grid(k))
            for k in range(lk.phases)]
-    times = []
-    for _ in range(2):
-        t0 = time.perf_counter()
-        topo = build_consensus_topology(lds)
-        times.append(time.perf_counter() - t0)
+    times, topo = timed(lambda: build_consensus_topology(lds), runs=2)
     print(f"movement mode at {lk.phases} cell phases (the refresh's default) "
           f"build_consensus_topology: best {min(times):.2f} s — {len(topo.regions)} regions, "
           f"{len(topo.doorways)} doorways, {len(topo.objects)} objects")

@@ -230,22 +230,11 @@ def test_a_tie_goes_the_base_phases_way() -> None:
 def test_an_object_keeps_the_region_around_it() -> None:
     # the table of test_topology's table room: a hole in linked space, so its region is the
     # consensus region its base region became, not the (empty) pixel under it
-    from scipy import ndimage as ndi
-
-    from test_topology import table_room_plan
+    from test_topology import table_room_plan, table_seats
 
     plan = table_room_plan()
-    table = ~plan.free
-    table[:5] = table[-5:] = False
-    table[:, :5] = table[:, -5:] = False
-    d = ndi.distance_transform_edt(~table) * plan.resolution
-    ring = np.argwhere((d >= 0.35) & (d <= 0.5) & plan.free)
-    centre = ring.mean(axis=0)
-    ang = np.arctan2(ring[:, 0] - centre[0], ring[:, 1] - centre[1])
-    seats = np.array([ring[np.argmin(np.abs(np.angle(np.exp(1j * (ang - a)))))]
-                      for a in np.linspace(-np.pi, np.pi, 28, endpoint=False)])
-    week = walk_sightings(plan, people=8, trips=200, seed=5, seated_z=True, goals=seats,
-                          dwell_s=(30, 120))
+    week = walk_sightings(plan, people=8, trips=200, seed=5, seated_z=True,
+                          goals=table_seats(plan), dwell_s=(30, 120))
     topo = build_consensus_topology(_diagrams(week, LinkageSettings(phases=4)))
     assert topo.objects, "the table was not found"
     ids = {r.id for r in topo.regions}

@@ -333,9 +333,9 @@ def test_linked_space_wall_between_visited_cells_is_an_obstacle() -> None:
     assert not sp.free[jm, im]
 
 
-def test_table_from_low_sighting_heights() -> None:
-    plan = table_room_plan()
-    # seats all around the table (0.35–0.5 m from its edge), where people sit down
+def table_seats(plan: FloorPlan) -> np.ndarray:
+    """Pixels ``(row, col)`` of 28 chairs all around the table of :func:`table_room_plan`
+    (0.35–0.5 m from its edge, about every 0.3 m), where people sit down."""
     from scipy import ndimage as ndi
 
     table = ~plan.free
@@ -343,11 +343,15 @@ def test_table_from_low_sighting_heights() -> None:
     table[:, :5] = table[:, -5:] = False
     d = ndi.distance_transform_edt(~table) * plan.resolution
     ring = np.argwhere((d >= 0.35) & (d <= 0.5) & plan.free)
-    # chairs all around the table, about every 0.3 m
     centre = ring.mean(axis=0)
     ang = np.arctan2(ring[:, 0] - centre[0], ring[:, 1] - centre[1])
-    seats = np.array([ring[np.argmin(np.abs(np.angle(np.exp(1j * (ang - a)))))]
-                      for a in np.linspace(-np.pi, np.pi, 28, endpoint=False)])
+    return np.array([ring[np.argmin(np.abs(np.angle(np.exp(1j * (ang - a)))))]
+                     for a in np.linspace(-np.pi, np.pi, 28, endpoint=False)])
+
+
+def test_table_from_low_sighting_heights() -> None:
+    plan = table_room_plan()
+    seats = table_seats(plan)
     res = analyse_diagram(diagram_of(plan, people=8, trips=200, seed=5, seated_z=True,
                                      goals=seats, dwell_s=(30, 120)))
     assert res.objects, "the table was not found"

@@ -27,10 +27,7 @@ products live on :class:`TopologyResult`. ``treadmap.topology.figures.render_top
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
-from typing import Any
 
-import numpy as np
 from shapely.affinity import translate
 
 from treadmap.config import TopologySettings
@@ -40,7 +37,7 @@ from treadmap.topology.consensus import consensus_topology
 from treadmap.topology.linked import free_space_estimate, linked_space
 from treadmap.topology.mapmode import analyse_plan, plan_space, segment_plan
 from treadmap.topology.movement import movement_space
-from treadmap.topology.pipeline import TopologyResult, analyse, in_positioning_frame
+from treadmap.topology.pipeline import TopologyResult, analyse, in_positioning_frame, moved
 from treadmap.topology.routes import Route, backbone_route, shortest_cell_route
 from treadmap.topology.space import Space
 
@@ -84,16 +81,7 @@ def build_topology(ld: LinkageDiagram, *, settings: TopologySettings | None = No
 
 def _shifted(topo: Topology, dx: float, dy: float) -> Topology:
     """*topo* with every geometry moved by ``(dx, dy)`` metres."""
-    def move(g: Any) -> Any:
-        return translate(g, dx, dy)
-
-    return Topology(
-        regions=[replace(r, polygon=move(r.polygon)) for r in topo.regions],
-        doorways=[replace(d, line=move(d.line)) for d in topo.doorways],
-        objects=[replace(o, polygon=move(o.polygon)) for o in topo.objects],
-        waypoints=[replace(w, x=w.x + dx, y=w.y + dy) for w in topo.waypoints],
-        paths=[replace(p, coords=[(x + dx, y + dy) for x, y in p.coords]) for p in topo.paths],
-        meta=dict(topo.meta))
+    return moved(topo, lambda g: translate(g, dx, dy), lambda x, y: (x + dx, y + dy))
 
 
 def build_consensus_topology(lds: Sequence[LinkageDiagram], *,
@@ -110,15 +98,13 @@ def build_consensus_topology(lds: Sequence[LinkageDiagram], *,
                             "or angle (only their origins may differ)")
     if len(lds) == 1:
         return build_topology(lds[0], settings=settings)
-    t = np.radians(base.angle_deg)
     phases = []
     for ld in lds:
         topo = analyse(movement_space(ld), settings=settings, mode="movement").topology
         # a grid turns about its own origin, so two phases' grid frames differ by a shift:
-        # the origins' offset less that offset seen in the turned frame
-        ex, ey = ld.grid.ox - base.ox, ld.grid.oy - base.oy
-        dx = ex - (np.cos(t) * ex + np.sin(t) * ey)
-        dy = ey - (-np.sin(t) * ex + np.cos(t) * ey)
-        phases.append(_shifted(topo, -float(dx), -float(dy)) if dx or dy else topo)
+        # where this phase's origin lies in the base's grid frame, less that origin
+        u, v = base.to_grid(ld.grid.ox, ld.grid.oy)
+        dx, dy = float(u) - ld.grid.ox, float(v) - ld.grid.oy
+        phases.append(_shifted(topo, dx, dy) if dx or dy else topo)
     res = settings.resolution if settings is not None else 0.05
     return in_positioning_frame(consensus_topology(phases, resolution=res), base)

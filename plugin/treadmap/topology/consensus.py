@@ -209,10 +209,12 @@ def consensus_pieces(clusters: npt.NDArray[np.int32], *, min_pixels: int) -> npt
 
 
 def _regions(phases: Sequence[Topology], labels: npt.NDArray[np.int32],
-             pieces: npt.NDArray[np.int32], frame: _Frame) -> list[Region]:
+             pieces: npt.NDArray[np.int32],
+             frame: _Frame) -> tuple[list[Region], npt.NDArray[np.int64]]:
     """Consensus regions: piece *k* becomes ``regions[k - 1]``; kind, label and stats from the
     base phase's region it overlaps most (its id too, for the largest such piece), its
-    ``phase_agreement`` the mean over phases of the best IoU with one of their regions."""
+    ``phase_agreement`` the mean over phases of the best IoU with one of their regions. Also
+    the pixels of each piece (row) in each base region (column; 0: none)."""
     base = phases[0]
     n_pieces = int(pieces.max())
     size = np.bincount(pieces.ravel(), minlength=n_pieces + 1).astype(np.float64)
@@ -220,6 +222,7 @@ def _regions(phases: Sequence[Topology], labels: npt.NDArray[np.int32],
     inside = flat > 0
     best_iou = np.zeros((len(phases), n_pieces + 1))
     source = np.zeros(n_pieces + 1, dtype=np.int64)
+    base_inter = np.zeros((n_pieces + 1, len(base.regions) + 1), dtype=np.int64)
     for p, topo in enumerate(phases):
         lab = labels[p].ravel()
         m = len(topo.regions) + 1
@@ -229,6 +232,7 @@ def _regions(phases: Sequence[Topology], labels: npt.NDArray[np.int32],
         iou = inter / np.maximum(size[:, None] + area[None, :] - inter, 1.0)
         best_iou[p] = iou.max(axis=1)
         if p == 0:
+            base_inter = inter
             source = np.argmax(inter[:, 1:], axis=1) + 1  # base region label per piece
     boxes = ndi.find_objects(pieces)
     order = sorted(range(1, n_pieces + 1), key=lambda k: (-size[k], k))
@@ -259,7 +263,7 @@ def _regions(phases: Sequence[Topology], labels: npt.NDArray[np.int32],
         stats = {**src.stats, "phase_agreement": round(float(best_iou[:, k].mean()), 4)}
         regions.append(replace(src, id=ids[k], polygon=mask_polygon(mask, sub),
                                area_m2=float(size[k] * frame.res ** 2), stats=stats))
-    return regions
+    return regions, base_inter
 
 
 def _sides(door: Doorway, pieces: npt.NDArray[np.int32],
@@ -383,7 +387,7 @@ def consensus_topology(phases: Sequence[Topology], *, resolution: float = 0.05,
     clusters = consensus_labels(labels)
     pieces = consensus_pieces(clusters,
                               min_pixels=max(1, int(round(min_piece_m2 / resolution ** 2))))
-    regions = _regions(phases, labels, pieces, frame)
+    regions, base_inter = _regions(phases, labels, pieces, frame)
     ids = [r.id for r in regions]
     doorways = _doorways(phases, pieces, frame, ids, same_door_m=same_door_m)
     base = phases[0]
@@ -395,12 +399,8 @@ def consensus_topology(phases: Sequence[Topology], *, resolution: float = 0.05,
 
     # an object lies in a hole of linked space: its region is the consensus region that most
     # of the base phase's region holding it became
-    m = len(base.regions) + 1
-    inside = pieces > 0
-    inter = np.bincount(labels[0][inside].astype(np.int64) * (len(ids) + 1) + pieces[inside],
-                        minlength=m * (len(ids) + 1)).reshape(m, len(ids) + 1)
-    became = {r.id: ids[int(np.argmax(inter[k, 1:]))]
-              for k, r in enumerate(base.regions, start=1) if inter[k, 1:].any()}
+    became = {r.id: ids[int(np.argmax(base_inter[1:, k]))]
+              for k, r in enumerate(base.regions, start=1) if base_inter[1:, k].any()}
     objects: list[SpaceObject] = []
     for o in base.objects:
         c = o.polygon.representative_point()

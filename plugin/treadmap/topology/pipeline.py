@@ -630,21 +630,29 @@ def in_positioning_frame(topo: Topology, grid: Grid) -> Topology:
         return topo
     angle, origin = grid.angle_deg, (grid.ox, grid.oy)
 
-    def turned(g: Any) -> Any:
-        return rotate(g, angle, origin=origin)
-
     def point(x: float, y: float) -> tuple[float, float]:
         u, v = grid.to_world(x, y)
         return float(u), float(v)
 
-    regions = [replace(r, polygon=turned(r.polygon)) for r in topo.regions]
-    doorways = [replace(d, line=turned(d.line)) for d in topo.doorways]
-    objects = [replace(o, polygon=turned(o.polygon),
-                       orientation_deg=float((o.orientation_deg + angle) % 180.0))
-               for o in topo.objects]
+    out = moved(topo, lambda g: rotate(g, angle, origin=origin), point, turn_deg=angle)
+    out.meta["grid_angle_deg"] = angle
+    return out
+
+
+def moved(topo: Topology, geom: Callable[[Any], Any],
+          point: Callable[[float, float], tuple[float, float]], *,
+          turn_deg: float = 0.0) -> Topology:
+    """*topo* with every geometry mapped by *geom* (shapely geometries) and *point* (waypoints,
+    path vertices), objects' orientations turned by *turn_deg*; ``meta`` copied."""
     waypoints = [replace(w, x=x, y=y)
                  for w, (x, y) in ((w, point(w.x, w.y)) for w in topo.waypoints)]
-    paths = [replace(p, coords=[point(x, y) for x, y in p.coords]) for p in topo.paths]
-    meta = {**topo.meta, "grid_angle_deg": angle}
-    return Topology(regions=regions, doorways=doorways, objects=objects, waypoints=waypoints,
-                    paths=paths, meta=meta)
+    return Topology(
+        regions=[replace(r, polygon=geom(r.polygon)) for r in topo.regions],
+        doorways=[replace(d, line=geom(d.line)) for d in topo.doorways],
+        objects=[replace(o, polygon=geom(o.polygon),
+                         orientation_deg=float((o.orientation_deg + turn_deg) % 180.0)
+                         if turn_deg else o.orientation_deg)
+                 for o in topo.objects],
+        waypoints=waypoints,
+        paths=[replace(p, coords=[point(x, y) for x, y in p.coords]) for p in topo.paths],
+        meta=dict(topo.meta))
