@@ -473,10 +473,12 @@ def test_sql_threshold_equals_rule(votes: list[int], keep: float, min_persons: i
         assert cut == sorted(kept, reverse=True)[k - 1]
 
 
-def _day(tmp_path: Path, name: str, rows: list[Row]) -> tuple[Path, Path]:
+def _day(tmp_path: Path, name: str, rows: list[Row], *,
+         grid: Grid | None = None) -> tuple[Path, Path]:
+    tmp_path.mkdir(exist_ok=True)
     src = tmp_path / f"{name}.parquet"
     pq.write_table(table_of(ref_prepare(rows), [1.0] * len(rows)), src)
-    e, c = linkage.day_votes(src, grid=Grid(0.3), lt=5, ll=0.4)
+    e, c = linkage.day_votes(src, grid=grid or Grid(0.3), lt=5, ll=0.4)
     pq.write_table(e, tmp_path / f"{name}-edges.parquet")
     pq.write_table(c, tmp_path / f"{name}-cells.parquet")
     return tmp_path / f"{name}-edges.parquet", tmp_path / f"{name}-cells.parquet"
@@ -531,6 +533,29 @@ def test_window_of_days_mixes_raw_days_and_stored_votes(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="bad.parquet"):
         linkage.window_of_days([bad], grid=Grid(0.3), lt=5, ll=0.4, keep=0.6)
     assert sorted(tmp_path.iterdir()) == before
+
+
+def test_windows_of_days_is_window_of_days_on_each_grid(tmp_path: Path) -> None:
+    # one scan of a raw day serves every grid; a retired day gives one stored pair per grid
+    a, b = "alice", "bob"
+    grids = [Grid(0.3), Grid(0.3, 0.15, 0.15)]
+    _day(tmp_path, "d1", _walk(a, 0, 0.05, 3.05))
+    raw = tmp_path / "d1.parquet"
+    rows = _walk(a, 0, 0.05, 3.05) + _walk(b, 0, 0.05, 1.55)
+    stored = [_day(tmp_path / f"g{k}", "d2", rows, grid=g) for k, g in enumerate(grids)]
+    ticks: list[int] = []
+    got = linkage.windows_of_days([raw, stored], grids=grids, lt=5, ll=0.4, keep=0.6,
+                                  advance=lambda: ticks.append(1))
+    assert len(got) == 2 and ticks == [1, 1]
+    for g, grid in enumerate(grids):
+        want = linkage.window_of_days([raw, stored[g]], grid=grid, lt=5, ll=0.4, keep=0.6)
+        assert got[g].grid == grid
+        for name in ("ix", "iy", "dir", "votes", "persons", "linked", "sightings"):
+            assert np.array_equal(getattr(got[g], name), getattr(want, name)), (g, name)
+    assert not np.array_equal(got[0].ix, got[1].ix) or not np.array_equal(got[0].iy, got[1].iy)
+    # stored votes for fewer grids than asked: an error naming where they lie
+    with pytest.raises(InputError, match="stored votes for 1 grid"):
+        linkage.windows_of_days([raw, stored[:1]], grids=grids, lt=5, ll=0.4, keep=0.6)
 
 
 def test_linear_count_matches_sql_and_is_sane() -> None:

@@ -81,6 +81,7 @@ __all__ = [
     "LinkStats",
     "VoteAccumulator",
     "day_votes",
+    "day_votes_on_grids",
     "days_votes",
     "drop_speed_outliers",
     "diagram_of_tables",
@@ -95,6 +96,8 @@ __all__ = [
     "sweep_max_vote",
     "threshold_cut",
     "votes_of_table",
+    "window_of_days",
+    "windows_of_days",
 ]
 
 #: Rows per batch when an in-memory table is fed to the kernel.
@@ -1294,27 +1297,65 @@ def window_of_days(sources: Sequence[Path | tuple[Path, Path]], *, grid: Grid, l
     InputError
         A day file or vote table is missing or damaged (named).
     """
+    return windows_of_days([s if isinstance(s, Path) else [s] for s in sources], grids=[grid],
+                           lt=lt, ll=ll, keep=keep, min_persons=min_persons,
+                           advance=advance)[0]
+
+
+def windows_of_days(sources: Sequence[Path | Sequence[tuple[Path, Path]]], *,
+                    grids: Sequence[Grid], lt: float, ll: float, keep: float,
+                    min_persons: int = 1,
+                    advance: Callable[[], None] | None = None) -> list[LinkageDiagram]:
+    """:func:`window_of_days` on each of *grids* (the refresh's cell phases): a raw day is
+    scanned once for all of them (:func:`day_votes_on_grids`).
+
+    Parameters
+    ----------
+    sources : sequence of Path or sequence of (Path, Path)
+        Per day, an archive day file, or the ``(edges, cells)`` vote tables it left, one pair
+        per grid of *grids*.
+    grids : sequence of Grid
+    lt, ll, keep, min_persons, advance
+        As for :func:`window_of_days`.
+
+    Returns
+    -------
+    list of LinkageDiagram
+        One per grid, in *grids* order.
+
+    Raises
+    ------
+    InputError
+        A day file or vote table is missing or damaged (named), or a day's stored votes do
+        not cover every grid.
+    """
     import tempfile
 
     import pyarrow.parquet as pq
 
-    edge_files: list[Path] = []
-    cell_files: list[Path] = []
+    edge_files: list[list[Path]] = [[] for _ in grids]
+    cell_files: list[list[Path]] = [[] for _ in grids]
     with tempfile.TemporaryDirectory(prefix="treadmap-window-") as tmpname:
         for k, src in enumerate(sources):
-            if isinstance(src, tuple):
-                edge_files.append(Path(src[0]))
-                cell_files.append(Path(src[1]))
+            if isinstance(src, Path):
+                tables = day_votes_on_grids(src, grids=grids, lt=lt, ll=ll)
+                for g, (edges, cells) in enumerate(tables):
+                    edge_files[g].append(Path(tmpname) / f"{k}-{g}-edges.parquet")
+                    cell_files[g].append(Path(tmpname) / f"{k}-{g}-cells.parquet")
+                    pq.write_table(edges, edge_files[g][-1])
+                    pq.write_table(cells, cell_files[g][-1])
             else:
-                edges, cells = day_votes(src, grid=grid, lt=lt, ll=ll)
-                edge_files.append(Path(tmpname) / f"{k}-edges.parquet")
-                cell_files.append(Path(tmpname) / f"{k}-cells.parquet")
-                pq.write_table(edges, edge_files[-1])
-                pq.write_table(cells, cell_files[-1])
+                if len(src) != len(grids):
+                    where = Path(src[0][0]).parent if src else f"day {k + 1} of the window"
+                    raise InputError(f"{where}: stored votes for {len(src)} grid(s), "
+                                     f"{len(grids)} asked")
+                for g, (edges_file, cells_file) in enumerate(src):
+                    edge_files[g].append(Path(edges_file))
+                    cell_files[g].append(Path(cells_file))
             if advance is not None:
                 advance()
-        return epoch_diagram(edge_files, cell_files, grid=grid, keep=keep,
-                             min_persons=min_persons)
+        return [epoch_diagram(edge_files[g], cell_files[g], grid=grid, keep=keep,
+                              min_persons=min_persons) for g, grid in enumerate(grids)]
 
 
 def sweep_max_vote(table: pa.Table, lls: Iterable[float], *, grid: Grid, lt: float,

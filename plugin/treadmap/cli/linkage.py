@@ -266,7 +266,7 @@ def _archive_diagram(settings: Settings, *, phases: int = 1
     the days' positioning noise (as ``refresh`` gives its topology), at cell phases 0 …
     *phases* − 1 (``[linkage] phases``; the first is the configured grid's)."""
     from treadmap import ingest, pipeline
-    from treadmap.linkage import NoiseEstimate, day_noise, epoch_noise, window_of_days
+    from treadmap.linkage import NoiseEstimate, day_noise, epoch_noise, windows_of_days
 
     lk = settings.linkage
     days = sorted(set(ingest.archived_days(settings.state)) | set(pipeline.vote_days(settings)))
@@ -274,32 +274,38 @@ def _archive_diagram(settings: Settings, *, phases: int = 1
     if not window:
         raise InputError(f"no archived sightings under {settings.state}; run `treadmap ingest` "
                          "first, or pass --input FILE")
-    lds: list[LinkageDiagram] = []
+    raw = {day: ingest.day_file(settings.state, day) for day in window}
+
+    def stored(day: str, k: int) -> tuple[Path, Path]:
+        vdir = pipeline.votes_dir(settings.state, day, k)
+        return vdir / "edges.parquet", vdir / "cells.parquet"
+
+    # the phases every day has, as refresh: raw sightings (voted again with the current
+    # settings: fast, always consistent) or, for a day retention retired, its stored votes
+    n = 1
+    while n < phases and all(raw[d].is_file() or stored(d, n)[0].is_file() for d in window):
+        n += 1
+    sources: list[Path | list[tuple[Path, Path]]] = []
+    noises: list[NoiseEstimate | None] = []
     day_files: list[Path] = []
-    for k in range(phases):
-        sources: list[Path | tuple[Path, Path]] = []
-        noises: list[NoiseEstimate | None] = []
-        for day in window:
-            vdir = pipeline.votes_dir(settings.state, day, k)
-            src = ingest.day_file(settings.state, day)
-            if src.is_file():  # voted again with the current settings (fast, always consistent)
-                sources.append(src)
-                if k == 0:
-                    day_files.append(src)
-                    noises.append(day_noise(src))
-            elif (vdir / "edges.parquet").is_file():  # raw day retired: its votes are the record
-                sources.append((vdir / "edges.parquet", vdir / "cells.parquet"))
-                noises.append(pipeline.day_meta_noise(settings, day))
-        if k > 0 and len(sources) < len(window):
-            break  # a retired day without this phase's votes: the phases it has (as refresh)
-        with _progress() as bar:
-            task = bar.add_task("daily votes" if k == 0 else f"daily votes, cell phase {k}",
-                                total=len(sources))
-            ld = window_of_days(sources, grid=lk.phase_grid(k), lt=lk.lt, ll=lk.ll,
-                                keep=lk.keep, min_persons=settings.privacy.min_persons,
-                                advance=functools.partial(bar.advance, task))
-        ld.noise_m = lds[0].noise_m if lds else epoch_noise([n for n in noises if n is not None])
-        lds.append(ld)
+    for day in window:
+        if raw[day].is_file():
+            sources.append(raw[day])
+            day_files.append(raw[day])
+            noises.append(day_noise(raw[day]))
+        elif stored(day, 0)[0].is_file():  # raw day retired: its votes are the record
+            sources.append([stored(day, k) for k in range(n)])
+            noises.append(pipeline.day_meta_noise(settings, day))
+    with _progress() as bar:
+        task = bar.add_task("daily votes" if n == 1 else f"daily votes, {n} cell phases",
+                            total=len(sources))
+        # one scan of each raw day for all phases (linkage.day_votes_on_grids)
+        lds = windows_of_days(sources, grids=[lk.phase_grid(k) for k in range(n)], lt=lk.lt,
+                              ll=lk.ll, keep=lk.keep, min_persons=settings.privacy.min_persons,
+                              advance=functools.partial(bar.advance, task))
+    noise = epoch_noise([e for e in noises if e is not None])
+    for ld in lds:
+        ld.noise_m = noise
     return lds, day_files, f"{window[0]}..{window[-1]}"
 
 
