@@ -4,11 +4,12 @@ Generates office-like sightings deterministically (200 people a day dwelling at 
 rooms with fidgeting drift and 3 cm noise, walking between rooms through 1 m doors and a corridor
 at 1–1.4 m/s, 1 Hz, with random dropouts and dead spots) to 10 M and 50 M rows, written as
 day-partitioned Parquet sorted by (person, t) with the archive's compression, cached under
-``/tmp/treadmap-bench/``. Then, each size in its own subprocess (so ``ru_maxrss`` is that run's
-peak), times :func:`treadmap.linkage.days_votes` over every day file (two days in flight, each
-a DuckDB record-batch stream into the fused kernel) and prints sightings/s, CPU seconds and
-peak RSS. The machine is shared, so the CPU-time figure is printed too: wall time under load
-says little.
+``/tmp/treadmap-bench/``. Then, each size in its own subprocess (its peak RSS is that run's:
+the high-water mark of its own memory, ``VmHWM``, as ``ru_maxrss`` keeps the parent's size
+from before the exec), times :func:`treadmap.linkage.days_votes` over every day file (two
+days in flight, each a DuckDB record-batch stream into the fused kernel) and prints
+sightings/s, CPU seconds and peak RSS. The machine is shared, so the CPU-time figure is
+printed too: wall time under load says little.
 
 On 1 M rows it also times the implementations a researcher would write — a pandas groupby loop
 with the anchor rule, the consecutive-pair LAG shortcut, and a movingpandas pipeline
@@ -210,6 +211,19 @@ def generate(rows: int, root: Path) -> list[Path]:
 
 
 # --------------------------------------------------------------------------------------------
+def _peak_rss_kb() -> int:
+    """This process's peak resident set (kB): ``VmHWM`` where Linux gives it, which a fork and
+    exec start afresh, else ``ru_maxrss`` (which keeps the forking parent's size)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 # The measured run (in a subprocess per size)
 # --------------------------------------------------------------------------------------------
 
@@ -232,7 +246,7 @@ def run_votes(root: Path) -> dict[str, float]:
     t0 = time.perf_counter()
     linkage.day_votes(warm_file, grid=grid, lt=LT, ll=LL)  # numba cache load, not timed
     warm = time.perf_counter() - t0
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_before = _peak_rss_kb()
     c0 = _cpu()
     t0 = time.perf_counter()
     rows = 0
@@ -242,7 +256,7 @@ def run_votes(root: Path) -> dict[str, float]:
         edges += e.num_rows
     dt = time.perf_counter() - t0
     cpu = _cpu() - c0
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss = _peak_rss_kb()
     # the refresh votes every day at [linkage] phases grids, from one scan per day
     # (pipeline.compute_daily_votes: two days side by side)
     from concurrent.futures import ThreadPoolExecutor

@@ -1,8 +1,12 @@
-"""Run every benchmark module ``bench/bench_*.py`` (``make bench``) and print its figures."""
+"""Run every benchmark module ``bench/bench_*.py`` (``make bench``) and print its figures.
+
+Each module runs in a process of its own, so that no benchmark's memory, caches or threads
+weigh on the next one's time or peak RSS.
+"""
 
 from __future__ import annotations
 
-import importlib.util
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,16 +21,11 @@ def main(argv: list[str]) -> int:
         if only and name not in only:
             continue
         print(f"\n=== bench {name} ===", flush=True)
-        spec = importlib.util.spec_from_file_location(path.stem, path)
-        assert spec and spec.loader
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
         t0 = time.perf_counter()
-        try:
-            mod.main()
-        except Exception as exc:  # report and go on with the other benchmarks
+        rc = subprocess.run([sys.executable, str(path)], check=False).returncode
+        if rc:  # report and go on with the other benchmarks
             failed += 1
-            print(f"bench {name} FAILED: {exc!r}", flush=True)
+            print(f"bench {name} FAILED: exit status {rc}", flush=True)
         print(f"(bench {name}: {time.perf_counter() - t0:.1f} s wall)", flush=True)
     return 1 if failed else 0
 
