@@ -526,6 +526,10 @@ def test_window_of_days_mixes_raw_days_and_stored_votes(tmp_path: Path) -> None:
     for name in ("ix", "iy", "dir", "votes", "persons", "linked", "sightings"):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name
     assert ticks == [1, 1]
+    # a raw day named by a string is a raw day too
+    again = linkage.window_of_days([str(tmp_path / "d1.parquet"), d2], grid=Grid(0.3), lt=5,
+                                   ll=0.4, keep=0.6)
+    assert np.array_equal(again.votes, want.votes)
     # a damaged raw day is an error naming the file; nothing is written beside the inputs
     bad = tmp_path / "bad.parquet"
     bad.write_bytes(b"not parquet")

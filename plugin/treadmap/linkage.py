@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -1297,7 +1298,7 @@ def window_of_days(sources: Sequence[Path | tuple[Path, Path]], *, grid: Grid, l
     InputError
         A day file or vote table is missing or damaged (named).
     """
-    return windows_of_days([s if isinstance(s, Path) else [s] for s in sources], grids=[grid],
+    return windows_of_days([[s] if isinstance(s, tuple) else s for s in sources], grids=[grid],
                            lt=lt, ll=ll, keep=keep, min_persons=min_persons,
                            advance=advance)[0]
 
@@ -1337,8 +1338,8 @@ def windows_of_days(sources: Sequence[Path | Sequence[tuple[Path, Path]]], *,
     cell_files: list[list[Path]] = [[] for _ in grids]
     with tempfile.TemporaryDirectory(prefix="treadmap-window-") as tmpname:
         for k, src in enumerate(sources):
-            if isinstance(src, Path):
-                tables = day_votes_on_grids(src, grids=grids, lt=lt, ll=ll)
+            if isinstance(src, str | os.PathLike):  # a raw day: voted here, once for all grids
+                tables = day_votes_on_grids(Path(src), grids=grids, lt=lt, ll=ll)
                 for g, (edges, cells) in enumerate(tables):
                     edge_files[g].append(Path(tmpname) / f"{k}-{g}-edges.parquet")
                     cell_files[g].append(Path(tmpname) / f"{k}-{g}-cells.parquet")
